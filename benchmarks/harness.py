@@ -13,6 +13,7 @@ Usage (see benchmarks/RESULTS.md for the recorded runs):
 
     python benchmarks/harness.py --device cuda                   # kleefsman_3d_fine + the 3D scale sweep
     python benchmarks/harness.py --device cuda --cases kleefsman_3d --steps 20
+    python benchmarks/harness.py --device cuda --cases kleefsman_3d_fine:particles.cutoff=2  # with scene overrides
     python benchmarks/harness.py --device cuda --full kleefsman_3d_fine --out runs/   # the whole run, timed
     python benchmarks/harness.py --device cpu --cases dambreak_2d --steps 5              # smoke test
 """
@@ -193,6 +194,25 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def parse_overrides(items) -> dict:
+    """Scene overrides from KEY=VALUE strings, the value read as JSON (a bare word stays a string)."""
+    out = {}
+    for item in items:
+        key, value = item.split("=", 1)
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def scene_case(spec: str):
+    """A case "SCENE" or "SCENE:key=value,key=value" (scene overrides, as --set): (label, builder)."""
+    name, _, rest = spec.partition(":")
+    overrides = parse_overrides(rest.split(",")) if rest else {}
+    return spec, lambda device: Simulation(load_scene(name, overrides), device=device)
+
+
 def full_run(scene_name: str, device: str, out: Path, end_time: float | None, window, overrides: dict) -> dict:
     """The whole scene as ``wisph run`` would do it (HDF5 + CSV), with per-step timings kept."""
     from wisph.io import RunFile, atomic_write
@@ -234,7 +254,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default=default_device())
     parser.add_argument("--cases", nargs="*", default=["kleefsman_3d_fine", "scale"],
-                        help="scene names, and 'scale' for the hydrostatic_3d sweep")
+                        help="scene names (SCENE or SCENE:key=value,...), and 'scale' for the hydrostatic_3d sweep")
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--max-particles", type=float, default=4e6)
@@ -255,7 +275,7 @@ def main() -> None:
     print(f"device: {device} ({device.name}), warp {wp.__version__}, conditional graphs "
           f"{device.is_cuda and wp.is_conditional_graph_supported()}", flush=True)
     if args.full:
-        overrides = {key: json.loads(value) for key, value in (item.split("=", 1) for item in args.set)}
+        overrides = parse_overrides(args.set)
         result = full_run(args.full, args.device, out, args.end_time, args.window, overrides)
         print(json.dumps(result, indent=1))
         return
@@ -266,9 +286,12 @@ def main() -> None:
     print(f"copy bandwidth {bandwidth / 1e12:.3f} TB/s", flush=True)
     rows, sweeps = [], {}
     for case in args.cases:
-        builds = ([(f"hydrostatic_3d d0={s:g}", lambda s=s: hydrostatic_tank("hydrostatic_3d", s, 1.0, None, args.device)) for s in SCALE
-                   if (1.0 / s) ** 2 * (0.5 / s) <= args.max_particles] if case == "scale"
-                  else [(case, lambda case=case: Simulation(load_scene(case), device=args.device))])
+        if case == "scale":
+            builds = [(f"hydrostatic_3d d0={s:g}", lambda s=s: hydrostatic_tank("hydrostatic_3d", s, 1.0, None, args.device))
+                      for s in SCALE if (1.0 / s) ** 2 * (0.5 / s) <= args.max_particles]
+        else:
+            label, build = scene_case(case)
+            builds = [(label, lambda build=build: build(args.device))]
         for case_name, build in builds:
             for preconditioner in args.preconditioners:
                 name = f"{case_name} {preconditioner}"

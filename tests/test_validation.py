@@ -25,7 +25,6 @@ SURGE_REFERENCES = {
     "Martin & Moyce 1952, a = 1.125 in": "martin_moyce_1952_n2_2_a1.125in.csv",
     "Martin & Moyce 1952, a = 2.25 in": "martin_moyce_1952_n2_2_a2.25in.csv",
 }
-MARIN = "buchner2002_marin_2d_dambreak_pressure"
 
 
 def surge_front_run(overrides=None, T_end=3.0):
@@ -85,32 +84,19 @@ def test_dambreak_2d_surge_front(tmp_path):
         assert rms < 0.3, f"{label}: RMS(z/L) = {rms:.3f}"
 
 
-def marin_first_impact(end_star=3.0, overrides=None, threshold=0.1):
-    scene = load_scene("marin_2d", overrides=overrides)
-    H = scene["fluid_blocks"][0]["hi"][1]
-    scale = math.sqrt(G / H)
-    simulation = Simulation(scene, device="cpu")
-    simulation.run(end_time=end_star / scale)
-    t_star = np.array(simulation.series.time) * scale
-    p1 = simulation.series.array("P1") / (scene.rho0 * G * H)
-    ref = V.read_csv_series(V.reference_path(MARIN, "exp_pressure_sensor_P1.csv"))
-    computed = V.first_crossing(t_star, p1, threshold)
-    reference = V.first_crossing(ref.time, ref["P1"], threshold)
-    return computed, reference, t_star, p1, ref, simulation
-
-
 @pytest.mark.xfail(reason="measured 2026-12-14 (particles.shifting = 1): P1 first rises through p* = 0.1 at "
                           "t* = 2.68 against the experiment's 2.48 at d0 = 0.02 m, dt = 1 ms (+8.1 %, gate 5 %), and "
                           "+6.6 % at d0 = 0.01 m, dt = 0.5 ms; without shifting +13.2 % at d0 = 0.02 m", strict=False)
 def test_marin_2d_first_impact_on_P1(tmp_path):
-    computed, reference, t_star, p1, ref, simulation = marin_first_impact()
-    error = computed / reference - 1.0
-    V.overlay_plot(tmp_path / "marin_2d_P1.png", {"wisph P1": (t_star, p1)}, {"Buchner 2002 P1": (ref.time, ref["P1"])},
-                   xlabel="t sqrt(g/H)", ylabel="p / (rho g H)", xlim=(2.0, t_star[-1]))
-    print(f"\n{simulation.describe()}\nwall time {simulation.wall_time:.1f} s")
-    print(f"P1 first impact (p* > 0.1): t* = {computed:.3f}, experiment {reference:.3f}: {100 * error:+.1f} %")
-    assert math.isfinite(computed), "P1 never rose through p* = 0.1"
-    assert abs(error) < 0.05
+    impact = V.marin_first_impact()
+    V.overlay_plot(tmp_path / "marin_2d_P1.png", {"wisph P1": (impact.t_star, impact.p_star)},
+                   {"Buchner 2002 P1": (impact.measured.time, impact.measured["P1"])},
+                   xlabel="t sqrt(g/H)", ylabel="p / (rho g H)", xlim=(2.0, impact.t_star[-1]))
+    print(f"\n{impact.simulation.describe()}\nwall time {impact.simulation.wall_time:.1f} s")
+    print(f"P1 first impact (p* > 0.1): t* = {impact.computed:.3f}, experiment {impact.reference:.3f}: "
+          f"{100 * impact.error:+.1f} %")
+    assert math.isfinite(impact.computed), "P1 never rose through p* = 0.1"
+    assert abs(impact.error) < 0.05
 
 
 def test_kleefsman_3d_builds_and_samples_all_sensors():
@@ -144,7 +130,7 @@ def test_read_csv_series(tmp_path):
     np.testing.assert_allclose(ref["P1"], [0.0, 10.0, 30.0])
     renamed = V.read_csv_series(path, mapping={"H1": "H3"})
     assert renamed.names == ["P1", "H3"]
-    bundled = V.read_csv_series(V.reference_path(MARIN, "exp_pressure_sensor_P1.csv"))
+    bundled = V.read_csv_series(V.reference_path(V.MARIN, "exp_pressure_sensor_P1.csv"))
     assert len(bundled.time) == 98 and abs(bundled["P1"].max() - 0.877) < 0.01  # second peak (SOURCE.md)
 
 

@@ -24,6 +24,13 @@ Metrics (:func:`compare`)
     computed time range are left out). :func:`first_crossing` gives the time a series first rises through a
     threshold (used for impact onset).
 
+MARIN first impact (:func:`marin_first_impact`)
+    Runs ``marin_2d`` (with optional scene overrides) and returns the dimensionless time t* = t sqrt(g/H) at
+    which probe P1's p* = p/(rho g H) first rises through a threshold, with the experiment's (Buchner 2002)
+    time for the same threshold. :func:`marin_variant` gives the overrides for a finer spacing d0: dt scaled
+    with d0 (fixed CFL number) and alpha with dt squared, as the paper pairs them (0.005 at 1 ms, 0.0013 at
+    0.5 ms), since the density term alpha (rho0 - rho)/dt^2 of (27) grows as 1/dt^2.
+
 Plots (:func:`overlay_plot`): computed and reference series on one axis, written as PNG with matplotlib's Agg
 backend.
 """
@@ -252,6 +259,51 @@ def first_crossing(time, values, threshold: float, after: float = -math.inf) -> 
             s = (threshold - values[k - 1]) / (values[k] - values[k - 1])
             return float(time[k - 1] + s * (time[k] - time[k - 1]))
     return math.nan
+
+
+MARIN = "buchner2002_marin_2d_dambreak_pressure"
+GRAVITY = 9.81
+
+
+@dataclass
+class FirstImpact:
+    """P1's first rise through ``threshold`` in t* = t sqrt(g/H), computed and measured."""
+
+    computed: float
+    reference: float
+    t_star: np.ndarray
+    p_star: np.ndarray
+    measured: ReferenceSeries
+    simulation: object
+
+    @property
+    def error(self) -> float:
+        """Relative error of the computed onset time."""
+        return self.computed / self.reference - 1.0
+
+
+def marin_variant(d0: float) -> dict:
+    """Scene overrides for ``marin_2d`` at spacing d0 (dt and alpha scaled from the scene's 0.02 m, 1 ms, 0.005)."""
+    dt = 1e-3 * d0 / 0.02
+    return {"particles.spacing": d0, "time.dt": dt, "ppe.parameters.alpha": 0.005 * (dt / 1e-3) ** 2}
+
+
+def marin_first_impact(overrides: dict | None = None, device: str = "cpu", end_star: float = 3.0,
+                       threshold: float = 0.1) -> FirstImpact:
+    """Run ``marin_2d`` to t* = ``end_star`` and time P1's first impact against Buchner (2002)."""
+    from .scenes import load_scene
+    from .simulation import Simulation
+
+    scene = load_scene("marin_2d", overrides=overrides)
+    H = scene["fluid_blocks"][0]["hi"][1]
+    scale = math.sqrt(GRAVITY / H)
+    simulation = Simulation(scene, device=device)
+    simulation.run(end_time=end_star / scale)
+    t_star = np.array(simulation.series.time) * scale
+    p_star = simulation.series.array("P1") / (scene.rho0 * GRAVITY * H)
+    measured = read_csv_series(reference_path(MARIN, "exp_pressure_sensor_P1.csv"))
+    return FirstImpact(first_crossing(t_star, p_star, threshold), first_crossing(measured.time, measured["P1"], threshold),
+                       t_star, p_star, measured, simulation)
 
 
 # ------------------------------------------------------------------------------------------------------- plots
