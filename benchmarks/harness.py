@@ -31,7 +31,7 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 
 from wisph.scenes import load_scene  # noqa: E402
-from wisph.simulation import Simulation, default_device  # noqa: E402
+from wisph.simulation import BlowUp, Simulation, default_device  # noqa: E402
 
 from hydrostatic import build as hydrostatic_tank  # noqa: E402  (benchmarks/hydrostatic.py, beside this file)
 
@@ -231,22 +231,30 @@ def full_run(scene_name: str, device: str, out: Path, end_time: float | None, wi
             print(f"t = {report.time:.3f} s, {report.milliseconds:.1f} ms/step, PPE {report.ppe.iterations} it",
                   flush=True)
 
-    summary = simulation.run(end_time=end_time, progress=progress)
+    try:
+        simulation.run(end_time=end_time, progress=progress)
+        blow_up = None
+    except BlowUp as error:  # keep what ran: the timings and the sensor series up to the blow-up
+        blow_up = str(error)
     run_file.close()
     simulation.write_csv(directory / "sensors.csv")
+    summary = simulation.summary()
     t = np.array([r.time for r in simulation.reports])
     ms = np.array([r.milliseconds for r in simulation.reports])
     its = np.array([r.ppe.iterations for r in simulation.reports])
+    converged = np.array([r.ppe.converged for r in simulation.reports])
     phase = (t >= window[0]) & (t <= window[1])
-    result = {"scene": scene.name, "device": str(simulation.device), "wall_time_s": simulation.wall_time,
-              "steps": len(t), "end_time": simulation.time,
+    result = {"scene": scene.name, "overrides": overrides, "device": str(simulation.device),
+              "particles": simulation.n_fluid + simulation.n_wall, "wall_time_s": simulation.wall_time,
+              "steps": len(t), "end_time": simulation.time, "blow_up": blow_up,
               "ms_per_step_median": float(np.median(ms)), "ppe_iterations_mean": float(its.mean()),
-              "impact_window": list(window),
+              "ppe_iterations_max": int(its.max()), "impact_window": list(window),
               "impact_ms_per_step_median": float(np.median(ms[phase])) if phase.any() else None,
               "impact_ppe_iterations_mean": float(its[phase].mean()) if phase.any() else None,
-              "unconverged_steps": summary["unconverged_steps"], "volume_drift": summary["volume_drift"]}
+              "unconverged_steps": int((~converged).sum()), "removed": summary["removed"],
+              "volume_drift": summary["volume_drift"]}
     atomic_write(directory / "timing.json", lambda f: json.dump(result, f, indent=1))
-    np.savez_compressed(directory / "steps.npz", time=t, ms=ms, iterations=its)
+    np.savez_compressed(directory / "steps.npz", time=t, ms=ms, iterations=its, converged=converged)
     return result
 
 

@@ -152,13 +152,25 @@ class Kernel:
         return k
 
 
+def _lattice_distances(kernel: Kernel, d0: float) -> np.ndarray:
+    """Distances from a node of the square (cubic) lattice of spacing d0 to every node within the cutoff and a
+    little beyond (itself included, at 0)."""
+    n = int(math.ceil(kernel.radius / d0)) + 1
+    axis = np.arange(-n, n + 1) * d0
+    return np.linalg.norm(np.array(list(itertools.product(axis, repeat=kernel.dim))), axis=1)
+
+
 def lattice_mass(kernel: Kernel, d0: float, rho0: float) -> float:
     """Particle mass m such that the summation density (21) of a full-support particle of the initial
     square (cubic) lattice of spacing d0 equals rho0."""
-    n = int(math.ceil(kernel.radius / d0)) + 1
-    axis = np.arange(-n, n + 1) * d0
-    offsets = np.array(list(itertools.product(axis, repeat=kernel.dim)))
-    return rho0 / float(kernel.w(np.linalg.norm(offsets, axis=1)).sum())
+    return rho0 / float(kernel.w(_lattice_distances(kernel, d0)).sum())
+
+
+def lattice_neighbours(kernel: Kernel, d0: float) -> int:
+    """Neighbours of a full-support particle of the lattice: nodes closer than the cutoff, itself left out
+    (8 in 2D and 26 in 3D at a 2h cutoff with h = d0; 24 and 92 at 3h)."""
+    r = _lattice_distances(kernel, d0)
+    return int(((r > 0.0) & (r < kernel.radius)).sum())
 
 
 @wp.func

@@ -4,7 +4,11 @@
 2. density rho^n (21) and free-surface detection: particles whose summation density falls under beta times
    their reference density get P = 0. The reference is rho0 for fluid particles and, for a wall particle, the
    summation density it would have with the tank full of fluid (``rho_ref``), so that wall particles above the
-   waterline are free-surface particles too and the wall pressure vanishes where the fluid's does;
+   waterline are free-surface particles too and the wall pressure vanishes where the fluid's does. With
+   ``free_surface_count`` > 0 a fluid particle with fewer neighbours than that fraction of a lattice
+   particle's is a free-surface particle too (the particle-count test of Tanaka & Masunaga, 2010): a droplet
+   squeezed above rho0 passes the density test although it touches no free surface, and with no P = 0 row in
+   it the PPE is singular there (its pressure grows without bound);
 3. predictor (14): u*_i = u^n_i + dt (nu <lap u^n_i> + g) for fluid particles, walls keep u = 0;
 4. the strategy's source term b_i, from the fields it declares (div u* (12), rho^n, rho* at x* = x^n + dt u*);
 5. the PPE <lap P^{n+1}_i> = b_i (18), solved by PCG warm-started from P^n (:mod:`wisph.ppe`);
@@ -22,12 +26,13 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import warp as wp
 
-from .kernels import Kernel, KernelParams, kernel_dwdr_over_r, kernel_w
+from .kernels import Kernel, KernelParams, kernel_dwdr_over_r, kernel_w, lattice_neighbours
 from .neighbours import NeighbourList, Pairs
 from .multigrid import Multigrid
 from .operators import Operators, density_at, divergence_kernel, pressure_acceleration_at, vector_laplacian_at
@@ -53,11 +58,12 @@ class StepReport:
 
 @wp.kernel
 def _density_and_surface(pairs: Pairs, kind: wp.array(dtype=wp.int32), rho_ref: wp.array(dtype=wp.float32), mass: float,
-                         w0: float, rho0: float, beta: float, rho: wp.array(dtype=wp.float32),
+                         w0: float, rho0: float, beta: float, count_min: int, rho: wp.array(dtype=wp.float32),
                          free_surface: wp.array(dtype=wp.int32)):
     i = wp.tid()
     s = density_at(pairs, i, mass, w0)
-    free_surface[i] = wp.where(s < beta * rho_ref[i], 1, 0)
+    sparse = kind[i] == FLUID and pairs.count[i] < count_min
+    free_surface[i] = wp.where(s < beta * rho_ref[i] or sparse, 1, 0)
     rho[i] = wp.where(kind[i] == FLUID, s, rho0)
 
 
@@ -170,19 +176,21 @@ class ProjectionStep:
     grid's extent; particles outside it are still found, only more slowly). ``solver_mode`` picks how the PCG
     loop runs (:class:`wisph.ppe.PressureSolver`; the device's fastest by default) and ``preconditioner``
     its preconditioner: ``"jacobi"`` or ``"multigrid"`` (:mod:`wisph.multigrid`). ``shifting`` is the
-    coefficient A of stage 8 (0 turns it off).
+    coefficient A of stage 8 (0 turns it off). ``free_surface_count`` is the particle-count fraction of stage 2
+    (0 turns that test off).
     """
 
     def __init__(self, particles: Particles, kernel: Kernel, d0: float, mass: float, rho0: float, nu: float,
                  gravity, strategy: SourceTerm, lo, hi, free_surface_beta: float = 0.97, tolerance: float = 1e-6,
                  max_iterations: int = 2000, reorder_every: int = 20, solver_mode: str | None = None,
-                 preconditioner: str = "multigrid", shifting: float = 0.0):
+                 preconditioner: str = "multigrid", shifting: float = 0.0, free_surface_count: float = 0.0):
         self.particles = particles
         self.kernel = kernel
         self.mass, self.rho0, self.nu = float(mass), float(rho0), float(nu)
         self.gravity = wp.vec3(*[float(g) for g in gravity])
         self.strategy = strategy
         self.beta = float(free_surface_beta)
+        self.count_min = math.ceil(free_surface_count * lattice_neighbours(kernel, d0))
         self.reorder_every = int(reorder_every)
         self.device = particles.device
         n = particles.n
@@ -221,7 +229,7 @@ class ProjectionStep:
         P = self.particles
         self.neighbours.build(P.x)
         self._launch(_density_and_surface, [self.neighbours.pairs, P.kind, P.rho_ref, self.mass, self.operators.w0,
-                                            self.rho0, self.beta, P.rho, P.free_surface])
+                                            self.rho0, self.beta, self.count_min, P.rho, P.free_surface])
 
     def max_speed(self) -> float:
         """max_i |u_i| (m/s) over all particles (walls and removed particles have u = 0): one read-back."""

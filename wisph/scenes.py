@@ -101,6 +101,9 @@ SCHEMA: tuple[Section, ...] = (
             "wisph.multigrid; iterations nearly independent of d0) or jacobi (the diagonal)",
             choices=("multigrid", "jacobi")),
         Key("free_surface", "float", 0.97, "beta: particles with rho < beta rho_ref get P = 0", low=0.5, high=1.0),
+        Key("free_surface_count", "float", 0.0, "fluid particles with fewer neighbours than this fraction of a "
+            "lattice particle's also get P = 0 (Tanaka & Masunaga's particle-count test: catches droplets squeezed "
+            "above rho0, which leave the PPE singular); 0 turns the test off", low=0.0, high=1.0),
     )),
     Section("tank", "the tank: an axis-aligned box of fixed wall particles", (
         Key("lo", "vector", REQUIRED, "inner lower corner", "m"),
