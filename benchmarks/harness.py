@@ -232,7 +232,7 @@ def full_run(scene_name: str, device: str, out: Path, end_time: float | None, wi
                   flush=True)
 
     try:
-        simulation.run(end_time=end_time, progress=progress)
+        simulation.run(end_time=end_time, progress=progress, stop_on_signal=True)  # SIGTERM: stop, keep what ran
         blow_up = None
     except BlowUp as error:  # keep what ran: the timings and the sensor series up to the blow-up
         blow_up = str(error)
@@ -246,7 +246,7 @@ def full_run(scene_name: str, device: str, out: Path, end_time: float | None, wi
     phase = (t >= window[0]) & (t <= window[1])
     result = {"scene": scene.name, "overrides": overrides, "device": str(simulation.device),
               "particles": simulation.n_fluid + simulation.n_wall, "wall_time_s": simulation.wall_time,
-              "steps": len(t), "end_time": simulation.time, "blow_up": blow_up,
+              "steps": len(t), "end_time": simulation.time, "blow_up": blow_up, "interrupted": simulation.interrupted,
               "ms_per_step_median": float(np.median(ms)), "ppe_iterations_mean": float(its.mean()),
               "ppe_iterations_max": int(its.max()), "impact_window": list(window),
               "impact_ms_per_step_median": float(np.median(ms[phase])) if phase.any() else None,
