@@ -4,6 +4,14 @@ All particles sit on one lattice of spacing d0 with nodes at lo + (i + 1/2) d0, 
 meet without gaps or overlaps. A tank wall is ``layers = ceil(radius / d0 - 1/2)`` rows thick: enough that a
 fluid particle sitting on the wall face has a full kernel support, and no more. A box obstacle is a hollow shell of
 the same thickness (its inside never meets the fluid).
+
+Walls act on the fluid through the PPE alone, and a free-surface particle next to a wall carries P = 0, as do
+the wall particles beside it, so a lone droplet falling onto a wall meets no pressure and would pass through
+it. :class:`Container` is therefore also a kinematic condition: after each position update a fluid particle
+that has crossed a wall face (the tank's faces, the lid only if there is one, and every face of a box
+obstacle) is put back on that face and its velocity into the wall is removed (a perfectly inelastic,
+frictionless impact). A particle that stays on the fluid side, as every particle of a run that holds together
+does, is not touched.
 """
 
 from __future__ import annotations
@@ -11,6 +19,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import warp as wp
+
+from .particles import FLUID
+
+wp.set_module_options({"enable_backward": False})
 
 
 def wall_layers(radius: float, d0: float) -> int:
@@ -84,3 +97,75 @@ def wall_reference_density(walls: np.ndarray, fill: np.ndarray, kernel, d0: floa
     wp.launch(density_kernel, dim=len(points), inputs=[neighbours.pairs, kind, mass, float(kernel.w(0.0)), 0.0, rho],
               device=device)
     return rho.numpy()[: len(walls)].copy()
+
+
+@wp.struct
+class Container:
+    """Device copy of the faces fluid may not cross: the tank's inner box (its top only with a lid) and the
+    snapped boxes of the obstacles."""
+
+    lo: wp.vec3
+    hi: wp.vec3
+    vertical: int  # index of the vertical axis: dimension - 1
+    lid: int
+    obstacles_lo: wp.array(dtype=wp.vec3)
+    obstacles_hi: wp.array(dtype=wp.vec3)
+
+
+def container(dimension: int, lo, hi, lid: bool, obstacles, device) -> Container:
+    """:class:`Container` for the tank [lo, hi] and the obstacle boxes [(lo, hi), ...] (as snapped to the lattice)."""
+    def vec(v):
+        return np.pad(np.asarray(v, np.float32), (0, 3 - len(v)))
+
+    c = Container()
+    c.lo, c.hi = wp.vec3(*vec(lo)), wp.vec3(*vec(hi))
+    c.vertical, c.lid = dimension - 1, int(bool(lid))
+    boxes = np.array([[vec(b[0]), vec(b[1])] for b in obstacles], np.float32).reshape(-1, 2, 3)
+    c.obstacles_lo = wp.array(boxes[:, 0], dtype=wp.vec3, device=device)
+    c.obstacles_hi = wp.array(boxes[:, 1], dtype=wp.vec3, device=device)
+    return c
+
+
+@wp.kernel
+def keep_out_of_walls(walls: Container, kind: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
+                      u: wp.array(dtype=wp.vec3)):
+    """Put a fluid particle that crossed a wall face back on it, and remove its velocity into the wall."""
+    i = wp.tid()
+    if kind[i] != FLUID:
+        return
+    xi = x[i]
+    ui = u[i]
+    for a in range(walls.vertical + 1):
+        if xi[a] < walls.lo[a]:
+            xi[a] = walls.lo[a]
+            ui[a] = wp.max(ui[a], 0.0)
+        if xi[a] > walls.hi[a] and (a != walls.vertical or walls.lid == 1):
+            xi[a] = walls.hi[a]
+            ui[a] = wp.min(ui[a], 0.0)
+    for b in range(walls.obstacles_lo.shape[0]):
+        blo = walls.obstacles_lo[b]
+        bhi = walls.obstacles_hi[b]
+        inside = int(1)
+        depth = float(1.0e30)
+        axis = int(0)
+        side = float(0.0)
+        for a in range(walls.vertical + 1):
+            if xi[a] <= blo[a] or xi[a] >= bhi[a]:
+                inside = 0
+            if xi[a] - blo[a] < depth:
+                depth = xi[a] - blo[a]
+                axis = a
+                side = -1.0
+            if bhi[a] - xi[a] < depth:
+                depth = bhi[a] - xi[a]
+                axis = a
+                side = 1.0
+        if inside == 1:  # out through the nearest face
+            if side > 0.0:
+                xi[axis] = bhi[axis]
+                ui[axis] = wp.max(ui[axis], 0.0)
+            else:
+                xi[axis] = blo[axis]
+                ui[axis] = wp.min(ui[axis], 0.0)
+    x[i] = xi
+    u[i] = ui

@@ -22,6 +22,8 @@
    are not shifted (their concentration gradient is the surface normal). This keeps the particle spacing
    regular where the flow strains it (the dam-break front), at the cost of a small diffusion of the particle
    positions, which the summation density then sees.
+9. a fluid particle that crossed a wall face is put back on it, its velocity into the wall removed
+   (:class:`wisph.boundaries.Container`; not in the paper, whose walls act through the PPE alone).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
+from .boundaries import Container, keep_out_of_walls
 from .kernels import Kernel, KernelParams, kernel_dwdr_over_r, kernel_w, lattice_neighbours
 from .neighbours import NeighbourList, Pairs
 from .multigrid import Multigrid
@@ -183,13 +186,15 @@ class ProjectionStep:
     def __init__(self, particles: Particles, kernel: Kernel, d0: float, mass: float, rho0: float, nu: float,
                  gravity, strategy: SourceTerm, lo, hi, free_surface_beta: float = 0.97, tolerance: float = 1e-6,
                  max_iterations: int = 2000, reorder_every: int = 20, solver_mode: str | None = None,
-                 preconditioner: str = "multigrid", shifting: float = 0.0, free_surface_count: float = 0.0):
+                 preconditioner: str = "multigrid", shifting: float = 0.0, free_surface_count: float = 0.0,
+                 container: Container | None = None):
         self.particles = particles
         self.kernel = kernel
         self.mass, self.rho0, self.nu = float(mass), float(rho0), float(nu)
         self.gravity = wp.vec3(*[float(g) for g in gravity])
         self.strategy = strategy
         self.beta = float(free_surface_beta)
+        self.container = container
         self.count_min = math.ceil(free_surface_count * lattice_neighbours(kernel, d0))
         self.reorder_every = int(reorder_every)
         self.device = particles.device
@@ -274,6 +279,8 @@ class ProjectionStep:
             self._launch(_shift_displacement, [pairs, P.x, P.rho, P.u, P.kind, P.free_surface, self.kernel.params(),
                                                self.mass, self.shifting, dt, 0.1 * self.d0, self._shift, self._du])
             self._launch(_apply_shift, [self._shift, self._du, P.x, P.u])
+        if self.container is not None:
+            self._launch(keep_out_of_walls, [self.container, P.kind, P.x, P.u])
         self.step_index += 1
         self.time += dt
         return StepReport(self.step_index, self.time, dt, report, 1e3 * (time.perf_counter() - start))

@@ -204,16 +204,21 @@ class Scene:
         walls = [boundaries.tank_walls(lo, hi, d0, layers, tank["lid"])]
         fill = boundaries.lattice(lo, hi, d0)
         solid = np.zeros(len(fill), bool)
+        obstacles = []
         for box in self.values["obstacles"]:
             walls.append(boundaries.box_shell(box["lo"], box["hi"], d0, layers, lo))
-            solid |= boundaries.inside(fill, box["lo"], box["hi"])
+            cells = boundaries.inside(fill, box["lo"], box["hi"])
+            solid |= cells
+            if cells.any():  # the box as snapped: the lattice cells whose centres lie inside it
+                obstacles.append((fill[cells].min(0) - d0 / 2, fill[cells].max(0) + d0 / 2))
         fill = fill[~solid]
         fluid = np.zeros(len(fill), bool)
         for block in self.values["fluid_blocks"]:
             fluid |= boundaries.inside(fill, block["lo"], block["hi"])
         walls = np.concatenate(walls)
         pad = (layers + 1) * d0
-        return Layout(fluid=fill[fluid], walls=walls, fill=fill, lo=lo - pad, hi=hi + pad, layers=layers)
+        return Layout(fluid=fill[fluid], walls=walls, fill=fill, lo=lo - pad, hi=hi + pad, layers=layers,
+                      obstacles=obstacles)
 
 
 @dataclass
@@ -224,6 +229,7 @@ class Layout:
     lo: np.ndarray
     hi: np.ndarray
     layers: int
+    obstacles: list  # (lo, hi) of each obstacle as snapped to the lattice
 
 
 def _fail(where: str, message: str):

@@ -179,7 +179,9 @@ class Simulation:
         self.step = ProjectionStep(self.particles, kernel, d0, mass, rho0, scene["fluid"]["viscosity"], scene.gravity,
                                    self.strategy, layout.lo, layout.hi, ppe["free_surface"], ppe["tolerance"],
                                    ppe["max_iterations"], preconditioner=ppe["preconditioner"],
-                                   shifting=scene["particles"]["shifting"], free_surface_count=ppe["free_surface_count"])
+                                   shifting=scene["particles"]["shifting"], free_surface_count=ppe["free_surface_count"],
+                                   container=boundaries.container(scene.dimension, scene["tank"]["lo"], scene["tank"]["hi"],
+                                                                  scene["tank"]["lid"], layout.obstacles, self.device))
         tank = scene["tank"]
         self.sensors = SensorSet(scene["sensors"], scene.dimension, d0, tank["lo"][-1], tank["hi"][-1], self.device)
         self.dt = float(dt or scene["time"]["dt"])  # the step, or with time.adaptive the largest step
