@@ -112,15 +112,17 @@ class Container:
     obstacles_hi: wp.array(dtype=wp.vec3)
 
 
+def padded(v) -> np.ndarray:
+    """A 2- or 3-vector as a 3-vector (z = 0 in 2D), the layout the kernels use."""
+    return np.pad(np.asarray(v, np.float32), (0, 3 - len(v)))
+
+
 def container(dimension: int, lo, hi, lid: bool, obstacles, device) -> Container:
     """:class:`Container` for the tank [lo, hi] and the obstacle boxes [(lo, hi), ...] (as snapped to the lattice)."""
-    def vec(v):
-        return np.pad(np.asarray(v, np.float32), (0, 3 - len(v)))
-
     c = Container()
-    c.lo, c.hi = wp.vec3(*vec(lo)), wp.vec3(*vec(hi))
+    c.lo, c.hi = wp.vec3(*padded(lo)), wp.vec3(*padded(hi))
     c.vertical, c.lid = dimension - 1, int(bool(lid))
-    boxes = np.array([[vec(b[0]), vec(b[1])] for b in obstacles], np.float32).reshape(-1, 2, 3)
+    boxes = np.array([[padded(b[0]), padded(b[1])] for b in obstacles], np.float32).reshape(-1, 2, 3)
     c.obstacles_lo = wp.array(boxes[:, 0], dtype=wp.vec3, device=device)
     c.obstacles_hi = wp.array(boxes[:, 1], dtype=wp.vec3, device=device)
     return c
@@ -135,13 +137,16 @@ def keep_out_of_walls(walls: Container, kind: wp.array(dtype=wp.int32), x: wp.ar
         return
     xi = x[i]
     ui = u[i]
+    crossed = int(0)
     for a in range(walls.vertical + 1):
         if xi[a] < walls.lo[a]:
             xi[a] = walls.lo[a]
             ui[a] = wp.max(ui[a], 0.0)
+            crossed = 1
         if xi[a] > walls.hi[a] and (a != walls.vertical or walls.lid == 1):
             xi[a] = walls.hi[a]
             ui[a] = wp.min(ui[a], 0.0)
+            crossed = 1
     for b in range(walls.obstacles_lo.shape[0]):
         blo = walls.obstacles_lo[b]
         bhi = walls.obstacles_hi[b]
@@ -161,11 +166,13 @@ def keep_out_of_walls(walls: Container, kind: wp.array(dtype=wp.int32), x: wp.ar
                 axis = a
                 side = 1.0
         if inside == 1:  # out through the nearest face
+            crossed = 1
             if side > 0.0:
                 xi[axis] = bhi[axis]
                 ui[axis] = wp.max(ui[axis], 0.0)
             else:
                 xi[axis] = blo[axis]
                 ui[axis] = wp.min(ui[axis], 0.0)
-    x[i] = xi
-    u[i] = ui
+    if crossed == 1:  # the common case writes nothing
+        x[i] = xi
+        u[i] = ui

@@ -193,7 +193,7 @@ class Simulation:
         self._next_sample = 0.0
         self.observers: list = []  # callables observer(simulation, sample) run after every sample (outputs)
         self._bounds = (layout.lo, layout.hi)
-        self._box = tuple(wp.vec3(*np.pad(np.asarray(b, float), (0, 3 - len(b)))) for b in self._bounds)  # kernels' copy
+        self._box = tuple(wp.vec3(*boundaries.padded(b)) for b in self._bounds)  # kernels' copy
         self._suspects = wp.zeros(1, dtype=wp.int32, device=self.device)
         height = max(float(np.max(layout.fluid[:, -1]) - tank["lo"][-1]), d0) if len(layout.fluid) else d0
         self.speed_limit = 10.0 * math.sqrt(2.0 * float(np.linalg.norm(scene.gravity)) * height)

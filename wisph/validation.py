@@ -283,9 +283,13 @@ class FirstImpact:
 
 
 def marin_variant(d0: float) -> dict:
-    """Scene overrides for ``marin_2d`` at spacing d0 (dt and alpha scaled from the scene's 0.02 m, 1 ms, 0.005)."""
-    dt = 1e-3 * d0 / 0.02
-    return {"particles.spacing": d0, "time.dt": dt, "ppe.parameters.alpha": 0.005 * (dt / 1e-3) ** 2}
+    """Scene overrides for ``marin_2d`` at spacing d0: dt and alpha scaled from the bundled scene's."""
+    from .scenes import load_scene
+
+    scene = load_scene("marin_2d")
+    dt0, alpha0 = scene["time"]["dt"], scene["ppe"]["parameters"]["alpha"]
+    dt = dt0 * d0 / scene.d0
+    return {"particles.spacing": d0, "time.dt": dt, "ppe.parameters.alpha": alpha0 * (dt / dt0) ** 2}
 
 
 def marin_first_impact(overrides: dict | None = None, device: str = "cpu", end_star: float = 3.0,
