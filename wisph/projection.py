@@ -180,7 +180,7 @@ class ProjectionStep:
     loop runs (:class:`wisph.ppe.PressureSolver`; the device's fastest by default) and ``preconditioner``
     its preconditioner: ``"jacobi"`` or ``"multigrid"`` (:mod:`wisph.multigrid`). ``shifting`` is the
     coefficient A of stage 8 (0 turns it off). ``free_surface_count`` is the particle-count fraction of stage 2
-    (0 turns that test off).
+    (0 turns that test off), ``container`` the wall faces of stage 9 (None: no wall condition).
     """
 
     def __init__(self, particles: Particles, kernel: Kernel, d0: float, mass: float, rho0: float, nu: float,
