@@ -45,3 +45,65 @@ def test_multigrid_preconditioner_same_pressure_fewer_iterations():
     print(f"mean PPE iterations: multigrid {iterations[0] / 30:.1f}, Jacobi {iterations[1] / 30:.1f}")
     assert np.abs(p[0] - p[1]).max() <= 1e-5 * np.abs(p[1]).max()
     assert iterations[0] * 3 < iterations[1]
+
+
+def _dense(apply, n, device):
+    """The matrix of a linear map on float64 device vectors, column by column."""
+    import warp as wp
+
+    columns = []
+    e, out = wp.zeros(n, dtype=wp.float64, device=device), wp.zeros(n, dtype=wp.float64, device=device)
+    for j in range(n):
+        unit = np.zeros(n)
+        unit[j] = 1.0
+        e.assign(unit)
+        apply(e, out)
+        columns.append(out.numpy().copy())
+    return np.array(columns).T
+
+
+def test_multigrid_preconditioner_is_symmetric_positive_definite():
+    # CG needs M symmetric positive definite (wisph.multigrid gives the argument). Checked on the assembled PPE
+    # of a 2D dam break after 10 steps, restricted to the unknown rows: M and K built column by column; M must
+    # be symmetric to round-off (1e-12 relative) and K^1/2 M K^1/2 positive definite. Its condition number
+    # bounds CG's convergence rate, and the defaults (omega = 0.9, over-correction c = 1.5) must give a smaller
+    # one than the textbook cycle (omega = 2/3, c = 1) on the same matrix: measured 2.8 against 3.1 here.
+    import warp as wp
+
+    from wisph.ppe import _matvec
+
+    scene = load_scene("dambreak_2d", {"particles.spacing": 0.146 / 6})
+    run = Simulation(scene, device="cpu")
+    for _ in range(10):
+        run.advance()
+    step = run.step
+    step.neighbours.build(run.particles.x)
+    step.prepare(run.dt)
+    ppe, pairs, n = step.ppe, step.neighbours.pairs, run.particles.n
+    unknown = ppe.row_type.numpy() == 0
+    assert 100 < unknown.sum() < 1500
+    running = wp.zeros(1, dtype=wp.int32, device=run.device)  # the "done" flag of the CG loop, left at 0
+
+    def K(v, out):
+        wp.launch(_matvec, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, running, out], device=run.device)
+
+    def M(v, out):
+        ppe.multigrid.apply(pairs, ppe.a, ppe.diag, ppe.inv_diag, v, out)
+
+    k = _dense(K, n, run.device)[np.ix_(unknown, unknown)]
+    lam_k, vec_k = np.linalg.eigh(0.5 * (k + k.T))
+    root = vec_k @ np.diag(np.sqrt(lam_k)) @ vec_k.T
+
+    def spectrum():
+        m = _dense(M, n, run.device)[np.ix_(unknown, unknown)]
+        return np.abs(m - m.T).max() / np.abs(m).max(), np.linalg.eigvalsh(root @ m @ root)
+
+    asymmetry, lam = spectrum()
+    multigrid = ppe.multigrid
+    multigrid.omega, multigrid.correction = wp.float64(2.0 / 3.0), wp.float64(1.0)
+    textbook = spectrum()[1]
+    print(f"M asymmetry {asymmetry:.1e}; MK in [{lam.min():.3g}, {lam.max():.3g}], condition {lam.max() / lam.min():.2f} "
+          f"(textbook cycle {textbook.max() / textbook.min():.2f})")
+    assert asymmetry < 1e-12
+    assert lam_k.min() > 0.0 and lam.min() > 0.0
+    assert lam.max() / lam.min() < textbook.max() / textbook.min()

@@ -19,9 +19,23 @@ where R = ceil(cutoff / (aggregate d0)) on level 1 and 1 above it. The products 
 (diagonally dominant, non-positive couplings), so damped Jacobi is a valid smoother on every level.
 
 The preconditioner z = M r is one symmetric V(1,1)-cycle: damped-Jacobi pre-smoothing from zero, the residual
-restricted by summation, the coarse correction prolonged by injection, the same smoothing after; the coarsest
-grid gets ``coarsest_sweeps`` damped-Jacobi sweeps from zero. Each piece is a fixed linear map and the cycle
-is symmetric, so M is symmetric positive definite and CG applies. On the GPU the sums into coarse cells use
+restricted by summation, the coarse correction prolonged by injection and scaled by ``correction``, the same
+smoothing after; the coarsest grid gets ``coarsest_sweeps`` damped-Jacobi sweeps from zero. Each piece is a
+fixed linear map and the cycle is symmetric, so M is symmetric and CG applies. It is also positive definite:
+with S the smoother's error map and C that of the coarse step, I - M K = S C S, where C <= I in the K-inner
+product (any c > 0, any positive definite coarse cycle) and S contracts in the K-norm; so M K > 0.
+
+- Every level's matrix is a weakly diagonally dominant M-matrix, so the eigenvalues of D^-1 K lie in (0, 2]
+  and damped Jacobi contracts for ``omega`` < 1.
+- Piecewise-constant aggregation makes the coarse correction too small for smooth error (the Galerkin coarse
+  operator over-estimates its energy), and the count of CG iterations then grows with the number of levels.
+  Scaling the correction by c > 1 (over-correction, as in Vanek's and Blaheta's unsmoothed aggregation) lifts
+  the low end of the spectrum of M K; past c = 2 a two-level cycle with an exact coarse solve would no longer
+  contract, which bounds the allowed range.
+
+Measured on kleefsman_3d at d0 = 0.02 m (147 244 particles, cutoff 2h, a step at t = 0.01 s, tolerance 1e-6):
+omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16. The defaults keep
+a margin below both limits (see benchmarks/RESULTS.md for the sweep). On the GPU the sums into coarse cells use
 atomics, so their order, and the last bits of M, vary from run to run (see the README on reproducibility).
 """
 
@@ -188,11 +202,12 @@ def _fine_restrict(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(d
 
 
 @wp.kernel
-def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, w: wp.array(dtype=wp.float64)):
+def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, correction: wp.float64,
+                  w: wp.array(dtype=wp.float64)):
     i = wp.tid()
     I = aggregate[i]
     if I >= 0:
-        w[i] = w[i] + coarse.y[I]
+        w[i] = w[i] + correction * coarse.y[I]
 
 
 @wp.kernel
@@ -218,10 +233,10 @@ def _grid_restrict(fine: Level, coarse: Level):
 
 
 @wp.kernel
-def _grid_prolong(fine: Level, coarse: Level):
+def _grid_prolong(fine: Level, coarse: Level, correction: wp.float64):
     cell = wp.tid()
     if fine.diag[cell] != wp.float64(0.0):
-        fine.x[cell] = fine.x[cell] + coarse.y[_flat(_coords(cell, fine.dims) / 2, coarse.dims)]
+        fine.x[cell] = fine.x[cell] + correction * coarse.y[_flat(_coords(cell, fine.dims) / 2, coarse.dims)]
 
 
 @wp.kernel
@@ -248,13 +263,19 @@ class Multigrid:
     """The aggregation hierarchy for one neighbour list and the V-cycle z = M r (module docstring).
 
     ``lo``/``hi`` bound the particles (those outside are clamped into the edge cells), ``aggregate`` is the
-    level-1 cell size in units of d0.
+    level-1 cell size in units of d0, ``omega`` the Jacobi damping (< 1) and ``correction`` the scale of the
+    coarse correction (0 < c < 2); see the module docstring.
     """
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
-                 omega: float = 2.0 / 3.0, coarsest: int = 64, coarsest_sweeps: int = 16):
+                 omega: float = 0.9, coarsest: int = 64, coarsest_sweeps: int = 16, correction: float = 1.5):
         self.device = wp.get_device(device)
         self.omega = wp.float64(omega)
+        self.correction = wp.float64(correction)
+        if not 0.0 < omega < 1.0:
+            raise ValueError(f"omega = {omega}; allowed: 0 < omega < 1")
+        if not 0.0 < correction < 2.0:
+            raise ValueError(f"correction = {correction}; allowed: 0 < correction < 2")
         if coarsest_sweeps < 2 or coarsest_sweeps % 2:
             raise ValueError(f"coarsest_sweeps = {coarsest_sweeps}; allowed: an even number >= 2")
         self.coarsest_sweeps = int(coarsest_sweeps)
@@ -327,9 +348,9 @@ class Multigrid:
             wp.launch(_grid_jacobi, dim=self.cells(last), inputs=[last, omega, source, target], device=dev)
             source, target = target, source
         for fine, coarse in zip(reversed(levels[:-1]), reversed(levels[1:])):
-            wp.launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
+            wp.launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse, self.correction], device=dev)
             wp.launch(_grid_postsmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
-        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], w], device=dev)
+        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.correction, w], device=dev)
         wp.launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
 
     def describe(self) -> str:
