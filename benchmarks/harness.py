@@ -11,7 +11,7 @@ start with the captured graph loop and with the host-checked loop, and the press
 
 Usage (see benchmarks/RESULTS.md for the recorded runs):
 
-    python benchmarks/harness.py --device cuda                   # kleefsman_3d_fine + the 3D scale sweep
+    python benchmarks/harness.py --device cuda                   # kleefsman_3d_fine + the scale sweep
     python benchmarks/harness.py --device cuda --cases kleefsman_3d --steps 20
     python benchmarks/harness.py --device cuda --cases kleefsman_3d_fine:particles.cutoff=2  # with scene overrides
     python benchmarks/harness.py --device cuda --full kleefsman_3d_fine --out runs/   # the whole run, timed
@@ -33,9 +33,12 @@ wp.config.log_level = wp.LOG_WARNING
 from wisph.scenes import load_scene  # noqa: E402
 from wisph.simulation import BlowUp, Simulation, default_device  # noqa: E402
 
-from hydrostatic import build as hydrostatic_tank  # noqa: E402  (benchmarks/hydrostatic.py, beside this file)
+from wisph.validation import at_spacing  # noqa: E402
 
-SCALE = [0.02, 0.0125, 0.01, 0.008, 0.00625, 0.005]  # hydrostatic_3d spacings in a 1 m x 1 m x 0.5 m water block
+# The scale sweep: kleefsman_3d (the paper's case, cutoff 2h) at these spacings, dt scaled with d0 and alpha
+# with dt^2 (wisph.validation.at_spacing); about 1.47e5 (0.02 / d0)^3 particles, from 1.5e5 to 4e7.
+SCALE = [0.02, 0.014, 0.01, 0.007, 0.005, 0.004, 0.0035, 0.003, 0.0028, 0.0025]
+SCALE_PARTICLES = 1.47e5 * 0.02**3  # particles times d0^3
 
 
 def copy_bandwidth(device, megabytes: int = 1024) -> float:
@@ -74,6 +77,13 @@ def iteration_bytes(simulation: Simulation) -> int:
             cells = multigrid.cells(level)
             total += 2 * 8 * cells * stencil + 80 * cells
     return total
+
+
+def fits(last: dict, particles: float, device) -> bool:
+    """Whether a case of ``particles`` fits the device, at the last measured case's memory per particle
+    (the context included, so the estimate errs high) with a 10 % margin."""
+    per_particle = last["memory_mib"] * 2**20 / (last["fluid"] + last["wall"])
+    return particles * per_particle < 0.9 * device.total_memory
 
 
 def timed(device, function, repeat: int = 5) -> float:
@@ -262,7 +272,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default=default_device())
     parser.add_argument("--cases", nargs="*", default=["kleefsman_3d_fine", "scale"],
-                        help="scene names (SCENE or SCENE:key=value,...), and 'scale' for the hydrostatic_3d sweep")
+                        help="scene names (SCENE or SCENE:key=value,...), and 'scale' for the kleefsman_3d sweep over "
+                        "SCALE, up to --max-particles or the largest that fits the device's memory")
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--max-particles", type=float, default=4e6)
@@ -295,12 +306,17 @@ def main() -> None:
     rows, sweeps = [], {}
     for case in args.cases:
         if case == "scale":
-            builds = [(f"hydrostatic_3d d0={s:g}", lambda s=s: hydrostatic_tank("hydrostatic_3d", s, 1.0, None, args.device))
-                      for s in SCALE if (1.0 / s) ** 2 * (0.5 / s) <= args.max_particles]
+            builds = [(f"kleefsman_3d d0={s:g}", SCALE_PARTICLES / s**3,
+                       lambda s=s: Simulation(load_scene("kleefsman_3d", at_spacing("kleefsman_3d", s)), device=args.device))
+                      for s in SCALE if SCALE_PARTICLES / s**3 <= args.max_particles]
         else:
             label, build = scene_case(case)
-            builds = [(label, lambda build=build: build(args.device))]
-        for case_name, build in builds:
+            builds = [(label, None, lambda build=build: build(args.device))]
+        for case_name, estimate, build in builds:
+            if estimate and rows and device.is_cuda and not fits(rows[-1], estimate, device):
+                print(f"{case_name}: about {estimate:.3g} particles would not fit in {device.total_memory / 2**30:.0f} GiB; "
+                      "the sweep stops here", flush=True)
+                break
             for preconditioner in args.preconditioners:
                 name = f"{case_name} {preconditioner}"
                 simulation = build()
@@ -312,10 +328,10 @@ def main() -> None:
                 print(f"{name}: {row['ms_per_step']:.2f} ms/step, {row['ppe_iterations']:.1f} it, paths "
                       f"{row['paths']}, iterations by tolerance {sweeps[name]}", flush=True)
                 del simulation
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "harness.json").write_text(json.dumps({"device": device.name, "bandwidth": bandwidth, "rows": rows,
-                                                  "tolerance_sweeps": {k: {str(t): v for t, v in s.items()}
-                                                                       for k, s in sweeps.items()}}, indent=1))
+                out.mkdir(parents=True, exist_ok=True)  # after every row, so a run cut short keeps what it measured
+                (out / "harness.json").write_text(json.dumps(
+                    {"device": device.name, "bandwidth": bandwidth, "rows": rows,
+                     "tolerance_sweeps": {k: {str(t): v for t, v in s.items()} for k, s in sweeps.items()}}, indent=1))
     print(table(rows))
 
 

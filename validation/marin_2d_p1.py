@@ -1,6 +1,6 @@
 """MARIN 2D dam break: the first impact on wall probe P1 against Buchner (2002), at a list of spacings.
 
-Each spacing d0 runs ``marin_2d`` with dt scaled with d0 and alpha with dt^2 (``wisph.validation.marin_variant``)
+Each spacing d0 runs ``marin_2d`` with dt scaled with d0 and alpha with dt^2 (``wisph.validation.at_spacing``)
 to t* = 3, and prints the time P1's p* = p/(rho g H) first rises through 0.1, the experiment's time for the same
 threshold and the relative error (the gate of issue #3 is 5 %). The P1 series of each run is written as CSV
 under --out, with a summary JSON. The CPU test (tests/test_validation.py) runs d0 = 0.02 m; the finer spacings
@@ -33,7 +33,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for d0 in args.spacings:
-        overrides = V.marin_variant(d0)
+        overrides = V.at_spacing("marin_2d", d0)
         start = time.perf_counter()
         impact = V.marin_first_impact(overrides, device=args.device, end_star=args.end_star)
         simulation = impact.simulation

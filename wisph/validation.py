@@ -27,9 +27,9 @@ Metrics (:func:`compare`)
 MARIN first impact (:func:`marin_first_impact`)
     Runs ``marin_2d`` (with optional scene overrides) and returns the dimensionless time t* = t sqrt(g/H) at
     which probe P1's p* = p/(rho g H) first rises through a threshold, with the experiment's (Buchner 2002)
-    time for the same threshold. :func:`marin_variant` gives the overrides for a finer spacing d0: dt scaled
-    with d0 (fixed CFL number) and alpha with dt squared, as the paper pairs them (0.005 at 1 ms, 0.0013 at
-    0.5 ms), since the density term alpha (rho0 - rho)/dt^2 of (27) grows as 1/dt^2.
+    time for the same threshold. :func:`at_spacing` gives the overrides of any bundled scene for another
+    spacing d0: dt scaled with d0 (fixed CFL number) and alpha with dt squared, as the paper pairs them (0.005
+    at 1 ms, 0.0013 at 0.5 ms), since the density term alpha (rho0 - rho)/dt^2 of (27) grows as 1/dt^2.
 
 Plots (:func:`overlay_plot`): computed and reference series on one axis, written as PNG with matplotlib's Agg
 backend.
@@ -282,14 +282,19 @@ class FirstImpact:
         return self.computed / self.reference - 1.0
 
 
-def marin_variant(d0: float) -> dict:
-    """Scene overrides for ``marin_2d`` at spacing d0: dt and alpha scaled from the bundled scene's."""
+def at_spacing(scene_name: str, d0: float) -> dict:
+    """Scene overrides for the bundled scene at spacing d0: dt scaled with d0 from the scene's, and the
+    strategy's ``alpha`` (if it has one) with dt^2."""
     from .scenes import load_scene
 
-    scene = load_scene("marin_2d")
-    dt0, alpha0 = scene["time"]["dt"], scene["ppe"]["parameters"]["alpha"]
+    scene = load_scene(scene_name)
+    dt0 = scene["time"]["dt"]
     dt = dt0 * d0 / scene.d0
-    return {"particles.spacing": d0, "time.dt": dt, "ppe.parameters.alpha": alpha0 * (dt / dt0) ** 2}
+    overrides = {"particles.spacing": d0, "time.dt": dt}
+    alpha0 = scene["ppe"].get("parameters", {}).get("alpha")
+    if alpha0 is not None:
+        overrides["ppe.parameters.alpha"] = alpha0 * (dt / dt0) ** 2
+    return overrides
 
 
 def marin_first_impact(overrides: dict | None = None, device: str = "cpu", end_star: float = 3.0,
