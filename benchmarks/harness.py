@@ -312,14 +312,22 @@ def main() -> None:
         else:
             label, build = scene_case(case)
             builds = [(label, None, lambda build=build: build(args.device))]
+        too_large = False
         for case_name, estimate, build in builds:
+            if too_large:
+                break
             if estimate and rows and device.is_cuda and not fits(rows[-1], estimate, device):
                 print(f"{case_name}: about {estimate:.3g} particles would not fit in {device.total_memory / 2**30:.0f} GiB; "
                       "the sweep stops here", flush=True)
                 break
             for preconditioner in args.preconditioners:
                 name = f"{case_name} {preconditioner}"
-                simulation = build()
+                try:
+                    simulation = build()
+                except ValueError as error:  # the neighbour list's int32 slot limit
+                    print(f"{name}: {error}; the sweep stops here", flush=True)
+                    too_large = True
+                    break
                 if preconditioner == "jacobi":
                     simulation.step.ppe.multigrid = None
                 row = measure(name, simulation, args.steps, args.warmup, bandwidth, check=True)

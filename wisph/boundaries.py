@@ -77,15 +77,33 @@ def _strictly_inside(points, lo, hi) -> np.ndarray:
     return np.all((points > np.asarray(lo)) & (points < np.asarray(hi)), axis=1)
 
 
+def _near(points: np.ndarray, walls: np.ndarray, radius: float) -> np.ndarray:
+    """Which ``points`` may lie within ``radius`` of a wall particle: those in a cell of a radius-sized grid
+    that touches a cell holding a wall particle (a superset, found in O(n) without pairs)."""
+    from scipy.ndimage import binary_dilation
+
+    if len(points) == 0 or len(walls) == 0:
+        return np.zeros(len(points), bool)
+    lo = np.minimum(points.min(0), walls.min(0))
+    cell = lambda v: np.floor((v - lo) / radius).astype(np.int64)  # noqa: E731
+    wall_cells, point_cells = cell(walls), cell(points)
+    occupied = np.zeros(np.maximum(wall_cells.max(0), point_cells.max(0)) + 1, bool)
+    occupied[tuple(wall_cells.T)] = True
+    occupied = binary_dilation(occupied, np.ones((3,) * walls.shape[1], bool))
+    return occupied[tuple(point_cells.T)]
+
+
 def wall_reference_density(walls: np.ndarray, fill: np.ndarray, kernel, d0: float, mass: float, device) -> np.ndarray:
     """Summation density (21) of each wall particle with the fluid region full: the sum runs over the walls and
-    over ``fill``, every lattice node that fluid may occupy. The free-surface test of a wall particle compares
+    over the nodes of ``fill`` (every lattice node that fluid may occupy) near enough to a wall to count. The
+    free-surface test of a wall particle compares
     its current summation density with this value."""
     import warp as wp
 
     from .neighbours import NeighbourList
     from .operators import density_kernel
 
+    fill = fill[_near(fill, walls, kernel.radius)]
     points = np.concatenate([walls, fill]) if len(fill) else walls
     points3 = np.zeros((len(points), 3), np.float32)
     points3[:, : points.shape[1]] = points

@@ -97,6 +97,9 @@ class NeighbourList:
 
     def _allocate(self):
         size = self.capacity * self.n
+        if size >= 2**31:  # slots are indexed k * n + i in int32
+            raise ValueError(f"{self.n} particles with {self.capacity} neighbour slots each exceed the 2^31 slots a "
+                             f"neighbour list can index; allowed: at most {(2**31 - 1) // self.capacity} particles")
         self.index = wp.zeros(size, dtype=wp.int32, device=self.device)
         self.w = wp.zeros(size, dtype=wp.float32, device=self.device)
         self.dwdr_over_r = wp.zeros(size, dtype=wp.float32, device=self.device)
