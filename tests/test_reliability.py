@@ -250,6 +250,8 @@ def test_removed_particles_leave_every_kernel(tmp_path, capsys):
     removed = summary["removed"]
     kind = simulation.particles.kind.numpy()
     assert 0 < removed == int(np.sum(kind == REMOVED)) < simulation.n_fluid
+    history = simulation.series.array("removed")  # the count over time, a column of the series
+    assert history[-1] == removed and history[0] == 0 and np.all(np.diff(history) >= 0)
     assert int(np.sum(kind == 0)) + removed == simulation.n_fluid and int(np.sum(kind == 1)) == simulation.n_wall
     # no removed particle is anyone's neighbour, none has neighbours, none is a PPE unknown, and they stay put
     simulation.step.update_density()

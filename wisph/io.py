@@ -68,9 +68,11 @@ def _h5py():
     return h5py
 
 
-def _series_units(simulation) -> dict[str, str]:
+def series_units(simulation) -> dict[str, str]:
+    """The unit of each column of a simulation's series: its sensors', the volume drift's, the removed count's."""
     units = {s.name: s.unit for s in simulation.sensors.sensors}
     units["volume_drift"] = "1"
+    units["removed"] = "particles"
     return units
 
 
@@ -138,7 +140,7 @@ class RunFile:
         if not (self.interval > 0 and round(ratio) >= 1 and abs(ratio - round(ratio)) < 1e-6):
             raise InputError(f"output.snapshot_interval: got {self.interval:g} s; allowed: a whole multiple of "
                              f"output.sensor_interval = {self.sensor_interval:g} s")
-        self.units = _series_units(simulation)
+        self.units = series_units(simulation)
         h5py = _h5py()
         if resume:
             self.file = h5py.File(self.path, "a")

@@ -298,7 +298,8 @@ class Simulation:
         return int(self._suspects.numpy()[0])
 
     def sample(self) -> dict[str, float]:
-        """Sensors and the volume drift now, appended to :attr:`series`."""
+        """Sensors, the volume drift and (with tank.outflow = "remove") the count of removed particles now,
+        appended to :attr:`series`."""
         step = self.step
         values = self.sensors.sample(step.neighbours.grid, self.particles, step.ppe.row_type, step.kernel.params(),
                                      step.mass)
@@ -306,6 +307,8 @@ class Simulation:
         if self._volume0 is None:
             self._volume0 = volume
         values["volume_drift"] = volume / self._volume0 - 1.0
+        if self.remove_outside:
+            values["removed"] = float(self.removed_count())
         self.series.append(self.time, values)
         for observer in self.observers:
             observer(self, values)
@@ -489,8 +492,6 @@ class Simulation:
 
     def write_csv(self, path) -> None:
         """Sensor series with units in the header, written to a temporary file then renamed."""
-        from .io import write_series_csv
+        from .io import series_units, write_series_csv
 
-        units = {s.name: s.unit for s in self.sensors.sensors}
-        units["volume_drift"] = "1"
-        write_series_csv(path, self.series, units)
+        write_series_csv(path, self.series, series_units(self))
