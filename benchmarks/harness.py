@@ -36,9 +36,13 @@ from wisph.simulation import BlowUp, Simulation, default_device  # noqa: E402
 from wisph.validation import at_spacing  # noqa: E402
 
 # The scale sweep: kleefsman_3d (the paper's case, cutoff 2h) at these spacings, dt scaled with d0 and alpha
-# with dt^2 (wisph.validation.at_spacing); about 1.47e5 (0.02 / d0)^3 particles, from 1.5e5 to 4e7.
+# with dt^2 (wisph.validation.at_spacing), from 1.5e5 to 4.7e7 particles.
 SCALE = [0.02, 0.014, 0.01, 0.007, 0.005, 0.004, 0.0035, 0.003, 0.0028, 0.0025]
-SCALE_PARTICLES = 1.47e5 * 0.02**3  # particles times d0^3
+
+
+def scale_particles(d0: float) -> float:
+    """kleefsman_3d's particle count at spacing d0: fluid as d0^-3 and the 2-row walls as d0^-2, from d0 = 0.01 m."""
+    return 676_500 * (0.01 / d0) ** 3 + 243_264 * (0.01 / d0) ** 2
 
 
 def copy_bandwidth(device, megabytes: int = 1024) -> float:
@@ -306,9 +310,9 @@ def main() -> None:
     rows, sweeps = [], {}
     for case in args.cases:
         if case == "scale":
-            builds = [(f"kleefsman_3d d0={s:g}", SCALE_PARTICLES / s**3,
+            builds = [(f"kleefsman_3d d0={s:g}", scale_particles(s),
                        lambda s=s: Simulation(load_scene("kleefsman_3d", at_spacing("kleefsman_3d", s)), device=args.device))
-                      for s in SCALE if SCALE_PARTICLES / s**3 <= args.max_particles]
+                      for s in SCALE if scale_particles(s) <= args.max_particles]
         else:
             label, build = scene_case(case)
             builds = [(label, None, lambda build=build: build(args.device))]
