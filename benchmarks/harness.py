@@ -250,7 +250,8 @@ def full_run(scene_name: str, device: str, out: Path, end_time: float | None, wi
         blow_up = None
     except BlowUp as error:  # keep what ran: the timings and the sensor series up to the blow-up
         blow_up = str(error)
-    run_file.close()
+    stopped = simulation.interrupted
+    run_file.close(blow_up or (f"interrupted ({stopped})" if stopped else "complete"), checkpoint=blow_up is None)
     simulation.write_csv(directory / "sensors.csv")
     summary = simulation.summary()
     t = np.array([r.time for r in simulation.reports])
