@@ -7,6 +7,7 @@ pressure and positions. On the GPU, benchmarks/harness.py makes the same compari
 """
 
 import numpy as np
+import warp as wp
 
 from wisph.scenes import load_scene
 from wisph.simulation import Simulation
@@ -49,8 +50,6 @@ def test_multigrid_preconditioner_same_pressure_fewer_iterations():
 
 def _dense(apply, n, device):
     """The matrix of a linear map on float64 device vectors, column by column."""
-    import warp as wp
-
     columns = []
     e, out = wp.zeros(n, dtype=wp.float64, device=device), wp.zeros(n, dtype=wp.float64, device=device)
     for j in range(n):
@@ -68,8 +67,6 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
     # be symmetric to round-off (1e-12 relative) and K^1/2 M K^1/2 positive definite. Its condition number
     # bounds CG's convergence rate, and the defaults (omega = 0.9, over-correction c = 1.5) must give a smaller
     # one than the textbook cycle (omega = 2/3, c = 1) on the same matrix: measured 2.8 against 3.1 here.
-    import warp as wp
-
     from wisph.ppe import _matvec
 
     scene = load_scene("dambreak_2d", {"particles.spacing": 0.146 / 6})

@@ -97,8 +97,6 @@ def wall_reference_density(walls: np.ndarray, fill: np.ndarray, kernel, d0: floa
     """Summation density (21) of each wall particle with the fluid region full: the sum runs over the walls and
     over the nodes of ``fill`` (every lattice node that fluid may occupy) near enough to a wall to count. The
     free-surface test of a wall particle compares its current summation density with this value."""
-    import warp as wp
-
     from .neighbours import NeighbourList
     from .operators import density_kernel
 

@@ -175,14 +175,13 @@ class Simulation:
                                   boundaries.wall_reference_density(layout.walls, layout.fill, kernel, d0, mass, self.device)])
         self.particles.rho_ref.assign(rho_ref.astype(np.float32))
         self.n_fluid, self.n_wall = len(layout.fluid), len(layout.walls)
-        ppe = scene["ppe"]
+        ppe, tank = scene["ppe"], scene["tank"]
         self.step = ProjectionStep(self.particles, kernel, d0, mass, rho0, scene["fluid"]["viscosity"], scene.gravity,
                                    self.strategy, layout.lo, layout.hi, ppe["free_surface"], ppe["tolerance"],
                                    ppe["max_iterations"], preconditioner=ppe["preconditioner"],
                                    shifting=scene["particles"]["shifting"], free_surface_count=ppe["free_surface_count"],
-                                   container=boundaries.container(scene.dimension, scene["tank"]["lo"], scene["tank"]["hi"],
-                                                                  scene["tank"]["lid"], layout.obstacles, self.device))
-        tank = scene["tank"]
+                                   container=boundaries.container(scene.dimension, tank["lo"], tank["hi"], tank["lid"],
+                                                                  layout.obstacles, self.device))
         self.sensors = SensorSet(scene["sensors"], scene.dimension, d0, tank["lo"][-1], tank["hi"][-1], self.device)
         self.dt = float(dt or scene["time"]["dt"])  # the step, or with time.adaptive the largest step
         self.adaptive, self.cfl = bool(scene["time"]["adaptive"]), float(scene["time"]["cfl"])
