@@ -282,6 +282,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--max-particles", type=float, default=4e6)
+    parser.add_argument("--min-particles", type=float, default=0.0, help="the scale sweep starts above this")
     parser.add_argument("--preconditioners", nargs="+", default=["multigrid", "jacobi"],
                         choices=["multigrid", "jacobi"], help="one row per case and preconditioner")
     parser.add_argument("--tolerances", type=float, nargs="*", default=[1e-3, 1e-4, 1e-5, 1e-6])
@@ -313,7 +314,7 @@ def main() -> None:
         if case == "scale":
             builds = [(f"kleefsman_3d d0={s:g}", scale_particles(s),
                        lambda s=s: Simulation(load_scene("kleefsman_3d", at_spacing("kleefsman_3d", s)), device=args.device))
-                      for s in SCALE if scale_particles(s) <= args.max_particles]
+                      for s in SCALE if args.min_particles <= scale_particles(s) <= args.max_particles]
         else:
             label, build = scene_case(case)
             builds = [(label, None, lambda build=build: build(args.device))]
