@@ -67,8 +67,6 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
     # be symmetric to round-off (1e-12 relative) and K^1/2 M K^1/2 positive definite. Its condition number
     # bounds CG's convergence rate, and the defaults (omega = 0.9, over-correction c = 1.5) must give a smaller
     # one than the textbook cycle (omega = 2/3, c = 1) on the same matrix: measured 2.8 against 3.1 here.
-    from wisph.ppe import _matvec
-
     scene = load_scene("dambreak_2d", {"particles.spacing": 0.146 / 6})
     run = Simulation(scene, device="cpu")
     for _ in range(10):
@@ -76,23 +74,15 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
     step = run.step
     step.neighbours.build(run.particles.x)
     step.prepare(run.dt)
-    ppe, pairs, n = step.ppe, step.neighbours.pairs, run.particles.n
+    ppe, n = step.ppe, run.particles.n
     unknown = ppe.row_type.numpy() == 0
     assert 100 < unknown.sum() < 1500
-    running = wp.zeros(1, dtype=wp.int32, device=run.device)  # the "done" flag of the CG loop, left at 0
-
-    def K(v, out):
-        wp.launch(_matvec, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, running, out], device=run.device)
-
-    def M(v, out):
-        ppe.multigrid.apply(pairs, ppe.a, ppe.diag, ppe.inv_diag, v, out)
-
-    k = _dense(K, n, run.device)[np.ix_(unknown, unknown)]
+    k = _dense(ppe.apply_matrix, n, run.device)[np.ix_(unknown, unknown)]
     lam_k, vec_k = np.linalg.eigh(0.5 * (k + k.T))
     root = vec_k @ np.diag(np.sqrt(lam_k)) @ vec_k.T
 
     def spectrum():
-        m = _dense(M, n, run.device)[np.ix_(unknown, unknown)]
+        m = _dense(ppe.apply_preconditioner, n, run.device)[np.ix_(unknown, unknown)]
         return np.abs(m - m.T).max() / np.abs(m).max(), np.linalg.eigvalsh(root @ m @ root)
 
     asymmetry, lam = spectrum()

@@ -171,11 +171,6 @@ def _coarsen_grid(fine: Level, coarse: Level):
 
 
 @wp.kernel
-def _zero(v: wp.array(dtype=wp.float64)):
-    v[wp.tid()] = wp.float64(0.0)
-
-
-@wp.kernel
 def _invert_diagonal(level: Level):
     cell = wp.tid()
     d = level.diag[cell]
@@ -185,27 +180,23 @@ def _invert_diagonal(level: Level):
 # ---- the V-cycle ------------------------------------------------------------------------------------------
 
 @wp.kernel
-def _fine_presmooth(r: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), omega: wp.float64,
-                    w: wp.array(dtype=wp.float64)):
-    i = wp.tid()
-    w[i] = omega * inv_diag[i] * r[i]
-
-
-@wp.kernel
 def _fine_restrict(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
-                   r: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64), aggregate: wp.array(dtype=wp.int32),
-                   coarse: Level):
+                   r: wp.array(dtype=wp.float64), jacobi: wp.array(dtype=wp.float64), omega: wp.float64,
+                   aggregate: wp.array(dtype=wp.int32), coarse: Level):
+    """The residual after pre-smoothing from zero, r - K (omega D^-1 r), summed into the aggregates."""
     i = wp.tid()
     I = aggregate[i]
     if I >= 0:
-        wp.atomic_add(coarse.r, I, r[i] - row_product(pairs, i, a, diag, w))
+        wp.atomic_add(coarse.r, I, r[i] - omega * row_product(pairs, i, a, diag, jacobi))
 
 
 @wp.kernel
-def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, correction: wp.float64,
-                  w: wp.array(dtype=wp.float64)):
+def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, jacobi: wp.array(dtype=wp.float64),
+                  omega: wp.float64, correction: wp.float64, w: wp.array(dtype=wp.float64)):
+    """w = omega D^-1 r (the pre-smoothing) + the prolonged coarse correction."""
     i = wp.tid()
     I = aggregate[i]
+    w[i] = omega * jacobi[i]
     if I >= 0:
         w[i] = w[i] + correction * coarse.y[I]
 
@@ -241,22 +232,30 @@ def _grid_prolong(fine: Level, coarse: Level, correction: wp.float64):
 
 @wp.kernel
 def _grid_postsmooth(level: Level, omega: wp.float64):
+    """y = x + omega D^-1 (r - K x); r is cleared for the next cycle's restriction (only this cell reads it)."""
     cell = wp.tid()
     inv = level.inv_diag[cell]
+    r = level.r[cell]
+    level.r[cell] = wp.float64(0.0)
     if inv == wp.float64(0.0):  # an empty cell (air, or beyond the walls)
         level.y[cell] = wp.float64(0.0)
         return
-    level.y[cell] = level.x[cell] + omega * inv * (level.r[cell] - _grid_apply(level, cell, level.x))
+    level.y[cell] = level.x[cell] + omega * inv * (r - _grid_apply(level, cell, level.x))
 
 
 @wp.kernel
-def _grid_jacobi(level: Level, omega: wp.float64, source: wp.array(dtype=wp.float64), target: wp.array(dtype=wp.float64)):
+def _grid_jacobi(level: Level, omega: wp.float64, source: wp.array(dtype=wp.float64), target: wp.array(dtype=wp.float64),
+                 last: int):
+    """One damped-Jacobi sweep on the coarsest grid; the last one clears r for the next cycle."""
     cell = wp.tid()
     inv = level.inv_diag[cell]
+    r = level.r[cell]
+    if last == 1:
+        level.r[cell] = wp.float64(0.0)
     if inv == wp.float64(0.0):
         target[cell] = wp.float64(0.0)
         return
-    target[cell] = source[cell] + omega * inv * (level.r[cell] - _grid_apply(level, cell, source))
+    target[cell] = source[cell] + omega * inv * (r - _grid_apply(level, cell, source))
 
 
 class Multigrid:
@@ -328,29 +327,28 @@ class Multigrid:
             wp.launch(_invert_diagonal, dim=self.cells(level), inputs=[level], device=dev)
 
     def apply(self, pairs: Pairs, a: wp.array, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array) -> None:
-        """z = M r, one V(1,1)-cycle."""
+        """z = M r, one V(1,1)-cycle. On entry z holds D^-1 r (as the PCG kernels of :mod:`wisph.ppe` leave it),
+        from which the pre-smoothing from zero, omega D^-1 r, is taken.
+
+        Every level's r is zero between cycles (each cycle's last reader clears it), so that the restrictions
+        can sum into it without a clearing pass of their own."""
         dev, n, omega, w = self.device, pairs.count.shape[0], self.omega, self._w
         levels = self.levels
-        wp.launch(_fine_presmooth, dim=n, inputs=[r, inv_diag, omega, w], device=dev)
-        def zero(v):  # a kernel rather than a memset, so the cycle can sit in a CUDA graph's loop body
-            wp.launch(_zero, dim=v.shape[0], inputs=[v], device=dev)
-
-        zero(levels[0].r)
-        wp.launch(_fine_restrict, dim=n, inputs=[pairs, a, diag, r, w, self.aggregate, levels[0]], device=dev)
+        wp.launch(_fine_restrict, dim=n, inputs=[pairs, a, diag, r, z, omega, self.aggregate, levels[0]], device=dev)
         for fine, coarse in zip(levels, levels[1:]):
             wp.launch(_grid_presmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
-            zero(coarse.r)
             wp.launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         last = levels[-1]
-        zero(last.x)
+        wp.launch(_grid_presmooth, dim=self.cells(last), inputs=[last, omega], device=dev)  # the first sweep, from 0
         source, target = last.x, last.y
-        for _ in range(self.coarsest_sweeps):  # an even count: the result lands in last.y
-            wp.launch(_grid_jacobi, dim=self.cells(last), inputs=[last, omega, source, target], device=dev)
+        for sweep in range(1, self.coarsest_sweeps):  # an odd count after the first: the result lands in last.y
+            wp.launch(_grid_jacobi, dim=self.cells(last),
+                      inputs=[last, omega, source, target, int(sweep == self.coarsest_sweeps - 1)], device=dev)
             source, target = target, source
         for fine, coarse in zip(reversed(levels[:-1]), reversed(levels[1:])):
             wp.launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse, self.correction], device=dev)
             wp.launch(_grid_postsmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
-        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.correction, w], device=dev)
+        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], z, omega, self.correction, w], device=dev)
         wp.launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
 
     def describe(self) -> str:

@@ -126,28 +126,50 @@ def _residual_start(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(
 
 @wp.kernel
 def _check_start(rz: wp.array(dtype=wp.float64), rr: wp.array(dtype=wp.float64), bb: wp.array(dtype=wp.float64),
-                 tol2: wp.float64, max_iterations: int, done: wp.array(dtype=wp.int32),
+                 tol2: wp.float64, max_iterations: int, sums: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32),
                  iterations: wp.array(dtype=wp.int32), running: wp.array(dtype=wp.int32)):
     iterations[0] = 0
+    for k in range(3):
+        sums[k] = wp.float64(0.0)
     done[0] = wp.where(rr[0] <= tol2 * bb[0], 1, 0)
     running[0] = wp.where(done[0] == 0 and max_iterations > 0, 1, 0)
 
 
+TILE = 256  # rows per block of the kernels that also reduce (block sum, then one atomic add per block)
+
+
+@wp.func
+def _block_sum(value: wp.float64, lane: int, sums: wp.array(dtype=wp.float64), k: int):
+    """sums[k] += the sum of ``value`` over the block. Every thread of the block must call it (rows past the end
+    with 0). On the CPU a block is one thread (wp.block_dim() == 1), so each thread adds its own value."""
+    total = wp.tile_sum(wp.tile(value))
+    if lane % wp.block_dim() == 0:
+        wp.atomic_add(sums, k, total[0])
+
+
 @wp.kernel
-def _matvec(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64),
-            done: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.float64)):
-    i = wp.tid()
-    if done[0] == 0:
-        out[i] = row_product(pairs, i, a, diag, v)
+def _matvec(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64), p: wp.array(dtype=wp.float64),
+            done: wp.array(dtype=wp.int32), ap: wp.array(dtype=wp.float64), sums: wp.array(dtype=wp.float64)):
+    """Ap = K p and sums[0] += p . Ap."""
+    block, lane = wp.tid()
+    i = block * TILE + lane
+    pap = wp.float64(0.0)
+    if i < p.shape[0] and done[0] == 0:
+        api = row_product(pairs, i, a, diag, p)
+        ap[i] = api
+        pap = p[i] * api
+    _block_sum(pap, lane, sums, 0)
 
 
 @wp.kernel
 def _step_solution(x: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64),
                    p: wp.array(dtype=wp.float64), ap: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64),
-                   rz: wp.array(dtype=wp.float64), pap: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32)):
+                   rz: wp.array(dtype=wp.float64), sums: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32)):
+    """x += alpha p, r -= alpha Ap with alpha = r.z / p.Ap, and z = D^-1 r (the Jacobi preconditioner, and the
+    pre-smoothing of the V-cycle)."""
     i = wp.tid()
-    if done[0] == 0 and pap[0] != wp.float64(0.0):
-        step = rz[0] / pap[0]
+    if done[0] == 0 and sums[0] != wp.float64(0.0):
+        step = rz[0] / sums[0]
         x[i] = x[i] + step * p[i]
         ri = r[i] - step * ap[i]
         r[i] = ri
@@ -155,16 +177,35 @@ def _step_solution(x: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64),
 
 
 @wp.kernel
-def _finish_iteration(rz: wp.array(dtype=wp.float64), rz_new: wp.array(dtype=wp.float64), rr: wp.array(dtype=wp.float64),
-                      bb: wp.array(dtype=wp.float64), tol2: wp.float64, max_iterations: int,
+def _residual_dots(r: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32),
+                   sums: wp.array(dtype=wp.float64)):
+    """sums[1] += r . z and sums[2] += r . r."""
+    block, lane = wp.tid()
+    i = block * TILE + lane
+    rz = wp.float64(0.0)
+    rr = wp.float64(0.0)
+    if i < r.shape[0] and done[0] == 0:
+        rz = r[i] * z[i]
+        rr = r[i] * r[i]
+    _block_sum(rz, lane, sums, 1)
+    _block_sum(rr, lane, sums, 2)
+
+
+@wp.kernel
+def _finish_iteration(rz: wp.array(dtype=wp.float64), rr: wp.array(dtype=wp.float64), bb: wp.array(dtype=wp.float64),
+                      tol2: wp.float64, max_iterations: int, sums: wp.array(dtype=wp.float64),
                       beta: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32),
                       iterations: wp.array(dtype=wp.int32), running: wp.array(dtype=wp.int32)):
+    """Take the iteration's sums (p.Ap, r.z, r.r), test convergence, and clear the sums for the next one."""
     if done[0] == 0:
         iterations[0] = iterations[0] + 1
-        beta[0] = wp.where(rz[0] != wp.float64(0.0), rz_new[0] / rz[0], wp.float64(0.0))
-        rz[0] = rz_new[0]
+        beta[0] = wp.where(rz[0] != wp.float64(0.0), sums[1] / rz[0], wp.float64(0.0))
+        rz[0] = sums[1]
+        rr[0] = sums[2]
         if rr[0] <= tol2 * bb[0]:
             done[0] = 1
+    for k in range(3):
+        sums[k] = wp.float64(0.0)
     running[0] = wp.where(done[0] == 0 and iterations[0] < max_iterations, 1, 0)
 
 
@@ -185,7 +226,10 @@ def _step_direction(z: wp.array(dtype=wp.float64), beta: wp.array(dtype=wp.float
         p[i] = z[i] + beta[0] * p[i]
 
 
-DOT_TILE = 256
+@wp.kernel
+def _jacobi(r: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    z[i] = r[i] * inv_diag[i]
 
 
 @wp.kernel
@@ -196,8 +240,8 @@ def _zero_scalar(out: wp.array(dtype=wp.float64)):
 @wp.kernel
 def _dot(a: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
     block, lane = wp.tid()
-    s = wp.tile_sum(wp.tile_map(wp.mul, wp.tile_load(a, shape=DOT_TILE, offset=block * DOT_TILE),
-                                wp.tile_load(b, shape=DOT_TILE, offset=block * DOT_TILE)))  # zero-filled past n
+    s = wp.tile_sum(wp.tile_map(wp.mul, wp.tile_load(a, shape=TILE, offset=block * TILE),
+                                wp.tile_load(b, shape=TILE, offset=block * TILE)))  # zero-filled past n
     if lane == 0:
         wp.atomic_add(out, 0, s[0])
 
@@ -206,8 +250,13 @@ def inner(a: wp.array, b: wp.array, out: wp.array) -> None:
     """out[0] = a . b in float64 on the device: block sums, one atomic add per block. It allocates nothing, so it
     may sit in the body of a CUDA graph's device-side loop (``wp.utils.array_inner`` allocates scratch)."""
     wp.launch(_zero_scalar, dim=1, inputs=[out], device=out.device)
-    wp.launch_tiled(_dot, dim=[(a.shape[0] + DOT_TILE - 1) // DOT_TILE], inputs=[a, b, out], block_dim=DOT_TILE,
+    wp.launch_tiled(_dot, dim=[(a.shape[0] + TILE - 1) // TILE], inputs=[a, b, out], block_dim=TILE,
                     device=out.device)
+
+
+def _launch_blocks(kernel, n: int, inputs, device) -> None:
+    """A kernel that reduces over blocks of TILE rows (``block, lane = wp.tid()``): ceil(n / TILE) blocks."""
+    wp.launch(kernel, dim=[(n + TILE - 1) // TILE, TILE], inputs=inputs, block_dim=TILE, device=device)
 
 
 class PressureSolver:
@@ -253,9 +302,11 @@ class PressureSolver:
         self.diag, self.inv_diag, self.rhs = new(), new(), new()
         self.r, self.z, self.direction, self.ap = new(), new(), new(), new()
         scalar = lambda dtype=wp.float64: wp.zeros(1, dtype=dtype, device=self.device)  # noqa: E731
-        self.rz, self.rz_new, self.pap, self.rr, self.bb, self.beta = (scalar() for _ in range(6))
+        self.rz, self.rr, self.bb, self.beta = (scalar() for _ in range(4))
+        self.sums = wp.zeros(3, dtype=wp.float64, device=self.device)  # p.Ap, r.z, r.r of the running iteration
         self.done, self.iterations, self.running = scalar(wp.int32), scalar(wp.int32), scalar(wp.int32)
         self._outcome = wp.zeros(4, dtype=wp.float64, device=self.device)
+        self._running, self._scratch = scalar(wp.int32), wp.zeros(3, dtype=wp.float64, device=self.device)  # for apply_matrix
         self.a = None
         self._graphs = {}  # captured solves by the addresses they were captured with
 
@@ -283,24 +334,33 @@ class PressureSolver:
         inner(self.r, self.r, self.rr)
         inner(self.rhs, self.rhs, self.bb)
         wp.launch(_check_start, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
-                                               self.max_iterations, self.done, self.iterations, self.running],
-                  device=dev)
+                                               self.max_iterations, self.sums, self.done, self.iterations,
+                                               self.running], device=dev)
 
     def _iteration(self, p: wp.array) -> None:
         """One PCG iteration; a no-op on the device once ``done`` is set."""
         nl, dev, n = self.neighbours, self.device, self.neighbours.n
-        wp.launch(_matvec, dim=n, inputs=[nl.pairs, self.a, self.diag, self.direction, self.done, self.ap], device=dev)
-        inner(self.direction, self.ap, self.pap)
+        _launch_blocks(_matvec, n, [nl.pairs, self.a, self.diag, self.direction, self.done, self.ap, self.sums], dev)
         wp.launch(_step_solution, dim=n, inputs=[p, self.r, self.z, self.direction, self.ap, self.inv_diag, self.rz,
-                                                 self.pap, self.done], device=dev)
+                                                 self.sums, self.done], device=dev)
         if self.multigrid is not None:
             self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z)
-        inner(self.r, self.z, self.rz_new)
-        inner(self.r, self.r, self.rr)
-        wp.launch(_finish_iteration, dim=1, inputs=[self.rz, self.rz_new, self.rr, self.bb,
-                                                    wp.float64(self.tolerance**2), self.max_iterations, self.beta,
-                                                    self.done, self.iterations, self.running], device=dev)
+        _launch_blocks(_residual_dots, n, [self.r, self.z, self.done, self.sums], dev)
+        wp.launch(_finish_iteration, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
+                                                    self.max_iterations, self.sums, self.beta, self.done,
+                                                    self.iterations, self.running], device=dev)
         wp.launch(_step_direction, dim=n, inputs=[self.z, self.beta, self.done, self.direction], device=dev)
+
+    def apply_matrix(self, v: wp.array, out: wp.array) -> None:
+        """out = K v with the assembled matrix, by the kernel the solve uses (for analysis and tests)."""
+        _launch_blocks(_matvec, self.neighbours.n, [self.neighbours.pairs, self.a, self.diag, v, self._running,
+                                                    out, self._scratch], self.device)
+
+    def apply_preconditioner(self, v: wp.array, out: wp.array) -> None:
+        """out = M v, the preconditioner the solve uses: Jacobi, or the V-cycle (which starts from D^-1 v)."""
+        wp.launch(_jacobi, dim=self.neighbours.n, inputs=[v, self.inv_diag, out], device=self.device)
+        if self.multigrid is not None:
+            self.multigrid.apply(self.neighbours.pairs, self.a, self.diag, self.inv_diag, v, out)
 
     def _record_outcome(self) -> None:
         """Iterations, convergence flag, ||r||^2 and ||b||^2 into one array: one read-back per solve."""
