@@ -65,8 +65,8 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
     # CG needs M symmetric positive definite (wisph.multigrid gives the argument). Checked on the assembled PPE
     # of a 2D dam break after 10 steps, restricted to the unknown rows: M and K built column by column; M must
     # be symmetric to round-off (1e-12 relative) and K^1/2 M K^1/2 positive definite. Its condition number
-    # bounds CG's convergence rate, and the defaults (omega = 0.9, over-correction c = 1.5) must give a smaller
-    # one than the textbook cycle (omega = 2/3, c = 1) on the same matrix: measured 2.8 against 3.1 here.
+    # bounds CG's convergence rate, and the defaults (omega = 0.9, over-correction c = 1.5, two grid cycles) must
+    # give a smaller one than the textbook cycle (omega = 2/3, c = 1, one cycle) on the same matrix.
     scene = load_scene("dambreak_2d", {"particles.spacing": 0.146 / 6})
     run = Simulation(scene, device="cpu")
     for _ in range(10):
@@ -87,7 +87,7 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
 
     asymmetry, lam = spectrum()
     multigrid = ppe.multigrid
-    multigrid.omega, multigrid.correction = wp.float64(2.0 / 3.0), wp.float64(1.0)
+    multigrid.omega, multigrid.correction, multigrid.cycles = wp.float64(2.0 / 3.0), wp.float64(1.0), 1
     textbook = spectrum()[1]
     print(f"M asymmetry {asymmetry:.1e}; MK in [{lam.min():.3g}, {lam.max():.3g}], condition {lam.max() / lam.min():.2f} "
           f"(textbook cycle {textbook.max() / textbook.min():.2f})")

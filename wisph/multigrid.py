@@ -11,32 +11,51 @@ Hierarchy (rebuilt every step, after the PPE is assembled):
 - level 1 aggregates the UNKNOWN particles by the cell of a regular grid of spacing ``aggregate * d0`` that
   contains them; free-surface (Dirichlet) and inactive rows are identity rows coupled to nothing and belong
   to no aggregate;
-- each further level merges 2 x 2 (x 2) cells of the one below, until a grid has at most ``coarsest`` cells.
+- each further level merges 2 x 2 (x 2) cells of the one below, until a grid has at most ``coarsest`` cells
+  (a grid coarser than about 200 cells made the cycle worse, not better, in the measurements below).
 
 Every coarse matrix is the Galerkin product K_{l+1} = P^T K_l P with piecewise-constant P (a sum of the
 entries over pairs of aggregates), stored densely on its grid as a stencil of (2R + 1)^d coefficients per cell,
 where R = ceil(cutoff / (aggregate d0)) on level 1 and 1 above it. The products of an M-matrix stay M-matrices
 (diagonally dominant, non-positive couplings), so damped Jacobi is a valid smoother on every level.
 
-The preconditioner z = M r is one symmetric V(1,1)-cycle: damped-Jacobi pre-smoothing from zero, the residual
-restricted by summation, the coarse correction prolonged by injection and scaled by ``correction``, the same
-smoothing after; the coarsest grid gets ``coarsest_sweeps`` damped-Jacobi sweeps from zero. Each piece is a
-fixed linear map and the cycle is symmetric, so M is symmetric and CG applies. It is also positive definite:
-with S the smoother's error map and C that of the coarse step, I - M K = S C S, where C <= I in the K-inner
-product (any c > 0, any positive definite coarse cycle) and S contracts in the K-norm; so M K > 0.
+The preconditioner z = M r is one symmetric two-level cycle over the particles: damped-Jacobi pre-smoothing
+from zero, the residual restricted by summation, the first grid's correction prolonged by injection and
+scaled by ``correction``, the same smoothing after. The first grid's correction is ``cycles`` V(1,1)-cycles
+over the grids (the same pieces, level by level), each on the residual the earlier ones left. The coarsest
+grid is solved by ``coarsest_sweeps`` steps of Chebyshev iteration on D^-1 K over [``coarsest_low``, 2]
+(:func:`chebyshev_coefficients`), started from zero.
 
+M is symmetric and positive definite, so CG applies:
+
+- Each piece is a fixed linear map and each cycle is symmetric, so M is symmetric.
+- With S the fine smoother's error map and C that of the coarse step, I - M K = S C S, where C <= I in the
+  K-inner product (any c > 0, any positive definite coarse solve) and S contracts in the K-norm; so M K > 0.
+- m grid cycles from zero solve the first grid's K_1 y = r_1 with (I - (I - V K_1)^m) K_1^-1, V one cycle:
+  symmetric, and positive definite when the eigenvalues of V K_1 lie in (0, 2) (then 1 - (1 - t)^m > 0).
+  Measured on kleefsman_3d at d0 = 0.02 m: they lie in [0.38, 1.72].
 - Every level's matrix is a weakly diagonally dominant M-matrix, so the eigenvalues of D^-1 K lie in (0, 2]
-  and damped Jacobi contracts for ``omega`` < 1.
+  and damped Jacobi contracts for ``omega`` < 1; the Chebyshev solve is positive definite for any
+  ``coarsest_low`` in (0, 2) (:func:`chebyshev_coefficients`).
+
+Why these choices:
+
 - Piecewise-constant aggregation makes the coarse correction too small for smooth error (the Galerkin coarse
   operator over-estimates its energy), and the count of CG iterations then grows with the number of levels.
   Scaling the correction by c > 1 (over-correction, as in Vanek's and Blaheta's unsmoothed aggregation) lifts
   the low end of the spectrum of M K; past c = 2 a two-level cycle with an exact coarse solve would no longer
   contract, which bounds the allowed range.
+- The grid cycles are where the rest of the error lies: with the first grid solved exactly, CG needs 8
+  iterations on the case below instead of 16. Two cycles cost two passes over the grids, which are cheap in
+  bytes next to the particles' passes (a grid cell stands for 2^d particles).
+- Chebyshev on the coarsest grid reduces its smoothest error far faster than Jacobi for the same number of
+  sweeps; damped Jacobi there left the second cycle no better than the first.
 
 Measured on kleefsman_3d at d0 = 0.02 m (147 244 particles, cutoff 2h, a step at t = 0.01 s, tolerance 1e-6):
-omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16. The defaults keep
-a margin below both limits (see benchmarks/RESULTS.md for the sweep). On the GPU the sums into coarse cells use
-atomics, so their order, and the last bits of M, vary from run to run (see the README on reproducibility).
+omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16; two grid cycles
+with the Chebyshev coarsest solve take 10. See benchmarks/RESULTS.md for the sweeps. On the GPU the sums into
+coarse cells use atomics, so their order, and the last bits of M, vary from run to run (see the README on
+reproducibility).
 """
 
 from __future__ import annotations
@@ -64,6 +83,8 @@ class Level:
     r: wp.array(dtype=wp.float64)
     x: wp.array(dtype=wp.float64)
     y: wp.array(dtype=wp.float64)
+    u: wp.array(dtype=wp.float64)  # first grid, with cycles > 1: the corrections of the earlier cycles
+    d: wp.array(dtype=wp.float64)  # coarsest grid: the Chebyshev step
 
 
 @wp.func
@@ -191,14 +212,18 @@ def _fine_restrict(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(d
 
 
 @wp.kernel
-def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, jacobi: wp.array(dtype=wp.float64),
+def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: int, jacobi: wp.array(dtype=wp.float64),
                   omega: wp.float64, correction: wp.float64, w: wp.array(dtype=wp.float64)):
-    """w = omega D^-1 r (the pre-smoothing) + the prolonged coarse correction."""
+    """w = omega D^-1 r (the pre-smoothing) + the prolonged coarse correction (the last cycle's y, plus the
+    earlier cycles' u when there are several)."""
     i = wp.tid()
     I = aggregate[i]
     w[i] = omega * jacobi[i]
     if I >= 0:
-        w[i] = w[i] + correction * coarse.y[I]
+        y = coarse.y[I]
+        if cycles > 1:
+            y += coarse.u[I]
+        w[i] = w[i] + correction * y
 
 
 @wp.kernel
@@ -231,12 +256,14 @@ def _grid_prolong(fine: Level, coarse: Level, correction: wp.float64):
 
 
 @wp.kernel
-def _grid_postsmooth(level: Level, omega: wp.float64):
-    """y = x + omega D^-1 (r - K x); r is cleared for the next cycle's restriction (only this cell reads it)."""
+def _grid_postsmooth(level: Level, omega: wp.float64, clear: int):
+    """y = x + omega D^-1 (r - K x); with ``clear``, r is cleared for the next cycle's restriction (only this
+    cell reads it)."""
     cell = wp.tid()
     inv = level.inv_diag[cell]
     r = level.r[cell]
-    level.r[cell] = wp.float64(0.0)
+    if clear == 1:
+        level.r[cell] = wp.float64(0.0)
     if inv == wp.float64(0.0):  # an empty cell (air, or beyond the walls)
         level.y[cell] = wp.float64(0.0)
         return
@@ -244,30 +271,73 @@ def _grid_postsmooth(level: Level, omega: wp.float64):
 
 
 @wp.kernel
-def _grid_jacobi(level: Level, omega: wp.float64, source: wp.array(dtype=wp.float64), target: wp.array(dtype=wp.float64),
-                 last: int):
-    """One damped-Jacobi sweep on the coarsest grid; the last one clears r for the next cycle."""
+def _grid_next_cycle(level: Level, first: int):
+    """Between two cycles on the first grid: u += y (u = y after the first) and r -= K y, the residual left."""
     cell = wp.tid()
-    inv = level.inv_diag[cell]
+    y = level.y[cell]
+    level.u[cell] = wp.where(first == 1, y, level.u[cell] + y)
+    if level.diag[cell] != wp.float64(0.0):
+        level.r[cell] = level.r[cell] - _grid_apply(level, cell, level.y)
+
+
+@wp.kernel
+def _chebyshev_first(level: Level, scale: wp.float64):
+    """The first Chebyshev step from zero on the coarsest grid: d = x = D^-1 r / theta."""
+    cell = wp.tid()
+    d = scale * level.inv_diag[cell] * level.r[cell]
+    level.d[cell] = d
+    level.x[cell] = d
+
+
+@wp.kernel
+def _chebyshev_step(level: Level, source: wp.array(dtype=wp.float64), target: wp.array(dtype=wp.float64),
+                    keep: wp.float64, scale: wp.float64, last: int):
+    """d = keep d + scale D^-1 (r - K source), target = source + d; the last step clears r for the next cycle."""
+    cell = wp.tid()
     r = level.r[cell]
     if last == 1:
         level.r[cell] = wp.float64(0.0)
-    if inv == wp.float64(0.0):
-        target[cell] = wp.float64(0.0)
-        return
-    target[cell] = source[cell] + omega * inv * (r - _grid_apply(level, cell, source))
+    d = keep * level.d[cell]
+    inv = level.inv_diag[cell]
+    if inv != wp.float64(0.0):
+        d += scale * inv * (r - _grid_apply(level, cell, source))
+    level.d[cell] = d
+    target[cell] = source[cell] + d
+
+
+def chebyshev_coefficients(steps: int, low: float, high: float = 2.0) -> list[tuple[float, float]]:
+    """(keep, scale) of each step after the first of the Chebyshev iteration for D^-1 K on [low, high], and the
+    first step's scale 1/theta as the first entry (Saad, Iterative Methods, algorithm 12.1).
+
+    With e_k = R_k(D^-1 K) e_0, R_k the Chebyshev polynomial of the interval scaled to R_k(0) = 1, the map
+    r -> x_k is p(D^-1 K) D^-1 with p(t) = (1 - R_k(t)) / t, which is positive on (0, high]: so the coarsest
+    solve is symmetric positive definite whatever ``low`` is (a ``low`` above the smallest eigenvalue only
+    solves the smoothest mode less well), as long as ``high`` bounds the spectrum; 2 does for the weakly
+    diagonally dominant M-matrices of every level.
+    """
+    theta, delta = 0.5 * (high + low), 0.5 * (high - low)
+    sigma = theta / delta
+    rho = 1.0 / sigma
+    out = [(0.0, 1.0 / theta)]
+    for _ in range(1, steps):
+        rho_next = 1.0 / (2.0 * sigma - rho)
+        out.append((rho_next * rho, 2.0 * rho_next / delta))
+        rho = rho_next
+    return out
 
 
 class Multigrid:
     """The aggregation hierarchy for one neighbour list and the V-cycle z = M r (module docstring).
 
     ``lo``/``hi`` bound the particles (those outside are clamped into the edge cells), ``aggregate`` is the
-    level-1 cell size in units of d0, ``omega`` the Jacobi damping (< 1) and ``correction`` the scale of the
-    coarse correction (0 < c < 2); see the module docstring.
+    level-1 cell size in units of d0, ``omega`` the Jacobi damping (< 1), ``correction`` the scale of the
+    coarse correction (0 < c < 2) and ``cycles`` the number of grid V-cycles that solve for the first grid's
+    correction; see the module docstring.
     """
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
-                 omega: float = 0.9, coarsest: int = 64, coarsest_sweeps: int = 16, correction: float = 1.5):
+                 omega: float = 0.9, coarsest: int = 200, coarsest_sweeps: int = 16, correction: float = 1.5,
+                 cycles: int = 2, coarsest_low: float = 0.02):
         self.device = wp.get_device(device)
         self.omega = wp.float64(omega)
         self.correction = wp.float64(correction)
@@ -278,6 +348,12 @@ class Multigrid:
         if coarsest_sweeps < 2 or coarsest_sweeps % 2:
             raise ValueError(f"coarsest_sweeps = {coarsest_sweeps}; allowed: an even number >= 2")
         self.coarsest_sweeps = int(coarsest_sweeps)
+        if not 0.0 < coarsest_low < 2.0:
+            raise ValueError(f"coarsest_low = {coarsest_low}; allowed: 0 < coarsest_low < 2")
+        self._chebyshev = chebyshev_coefficients(self.coarsest_sweeps, coarsest_low)
+        if cycles < 1:
+            raise ValueError(f"cycles = {cycles}; allowed: an integer >= 1")
+        self.cycles = int(cycles)
         self.lo = wp.vec3(*[float(v) for v in list(lo)[:dimension]], *([0.0] * (3 - dimension)))
         self.cell_size = float(aggregate * d0)
         extent = np.asarray(hi, dtype=np.float64)[:dimension] - np.asarray(lo, dtype=np.float64)[:dimension]
@@ -303,7 +379,7 @@ class Multigrid:
         level.reach = wp.vec3i(*reaches)
         new = lambda size: wp.zeros(size, dtype=wp.float64, device=self.device)  # noqa: E731
         level.diag, level.inv_diag, level.off = new(cells), new(cells), new(cells * stencil)
-        level.r, level.x, level.y = new(cells), new(cells), new(cells)
+        level.r, level.x, level.y, level.u, level.d = (new(cells) for _ in range(5))
         self.stencils.append(stencil)
         return level
 
@@ -335,21 +411,33 @@ class Multigrid:
         dev, n, omega, w = self.device, pairs.count.shape[0], self.omega, self._w
         levels = self.levels
         wp.launch(_fine_restrict, dim=n, inputs=[pairs, a, diag, r, z, omega, self.aggregate, levels[0]], device=dev)
+        for cycle in range(self.cycles):
+            if cycle > 0:
+                wp.launch(_grid_next_cycle, dim=self.cells(levels[0]), inputs=[levels[0], int(cycle == 1)], device=dev)
+            self._grid_cycle(last_cycle=cycle == self.cycles - 1)
+        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, z, omega, self.correction, w],
+                  device=dev)
+        wp.launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
+
+    def _grid_cycle(self, last_cycle: bool) -> None:
+        """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the
+        next cycle unless this is the last one."""
+        dev, omega, levels = self.device, self.omega, self.levels
         for fine, coarse in zip(levels, levels[1:]):
             wp.launch(_grid_presmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
             wp.launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         last = levels[-1]
-        wp.launch(_grid_presmooth, dim=self.cells(last), inputs=[last, omega], device=dev)  # the first sweep, from 0
+        wp.launch(_chebyshev_first, dim=self.cells(last), inputs=[last, wp.float64(self._chebyshev[0][1])], device=dev)
         source, target = last.x, last.y
-        for sweep in range(1, self.coarsest_sweeps):  # an odd count after the first: the result lands in last.y
-            wp.launch(_grid_jacobi, dim=self.cells(last),
-                      inputs=[last, omega, source, target, int(sweep == self.coarsest_sweeps - 1)], device=dev)
+        for step, (keep, scale) in enumerate(self._chebyshev[1:], start=1):  # an odd count: the result lands in y
+            clear = step == self.coarsest_sweeps - 1 and (last_cycle or len(levels) > 1)
+            wp.launch(_chebyshev_step, dim=self.cells(last),
+                      inputs=[last, source, target, wp.float64(keep), wp.float64(scale), int(clear)], device=dev)
             source, target = target, source
         for fine, coarse in zip(reversed(levels[:-1]), reversed(levels[1:])):
             wp.launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse, self.correction], device=dev)
-            wp.launch(_grid_postsmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
-        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], z, omega, self.correction, w], device=dev)
-        wp.launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
+            clear = last_cycle or fine is not levels[0]
+            wp.launch(_grid_postsmooth, dim=self.cells(fine), inputs=[fine, omega, int(clear)], device=dev)
 
     def describe(self) -> str:
         return " > ".join(f"{self.cells(level)} cells x {stencil}" for level, stencil in zip(self.levels, self.stencils))
