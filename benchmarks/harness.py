@@ -163,6 +163,8 @@ def measure(name: str, simulation: Simulation, steps: int, warmup: int, bandwidt
     # warm start
     build_ms = timed(device, lambda: step.neighbours.build(simulation.particles.x))
     step.prepare(simulation.dt)
+    while not step.neighbours.complete():  # the list grew: prepare again, as a step would
+        step.prepare(simulation.dt)
     paths = solve_paths(simulation) if check else {}
     fast = paths.get("graph") or paths.get("device_loop") or {}
     n = simulation.n_fluid + simulation.n_wall

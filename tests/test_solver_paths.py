@@ -94,3 +94,20 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
     assert asymmetry < 1e-12
     assert lam_k.min() > 0.0 and lam.min() > 0.0
     assert lam.max() / lam.min() < textbook.max() / textbook.min()
+
+
+def test_a_step_whose_neighbour_list_lacked_slots_is_repeated():
+    # The step reads nothing back before the PPE solve; a neighbour list that lacked slots is found after it
+    # (NeighbourList.complete), grows, and the step runs again. With too few slots forced on one run, both runs
+    # must end the step with the same neighbours and the same positions: the repeated step differs only in
+    # the PPE's warm start, and both solves stop at 1e-6 relative, so positions agree to 1e-6 d0.
+    scene = load_scene("dambreak_2d", {"particles.spacing": 0.146 / 12})
+    runs = [Simulation(scene, device="cpu") for _ in range(2)]
+    starved = runs[1].step.neighbours
+    starved.capacity = 4
+    starved._allocate()
+    reports = [run.advance() for run in runs]
+    assert all(report.ppe.converged for report in reports)
+    assert starved.capacity > 4 and starved.max_neighbours == runs[0].step.neighbours.max_neighbours
+    x = [run.particles.to_numpy(["x"])["x"] for run in runs]
+    assert np.abs(x[0] - x[1]).max() < 1e-6 * scene.d0

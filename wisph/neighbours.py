@@ -72,7 +72,7 @@ class NeighbourList:
     """All pairs closer than the kernel's cutoff radius, for ``n`` particles inside a bounding box.
 
     ``capacity`` (slots per particle) starts at 1.5 times the lattice neighbour count and grows when a
-    particle has more neighbours; :meth:`build` reads one integer back from the device to check it.
+    particle has more neighbours; :meth:`complete` reads one integer back from the device to check it.
     """
 
     def __init__(self, n: int, kernel: Kernel, d0: float, lo, hi, device):
@@ -109,24 +109,38 @@ class NeighbourList:
         self.pairs.w = self.w
         self.pairs.dwdr_over_r = self.dwdr_over_r
 
-    def build(self, x: wp.array) -> None:
-        """Rebuild the hash grid and the list for positions ``x``."""
+    def build(self, x: wp.array, check: bool = True) -> None:
+        """Rebuild the hash grid and the list for positions ``x``.
+
+        With ``check`` the host reads back the largest neighbour count and the list grows until every particle's
+        neighbours fit. Without it nothing is read back (so the host can go on queueing the step's kernels), a
+        particle with more neighbours than slots keeps the first ones, and :meth:`complete` must be asked once
+        the host waits anyway (the time step does it after the PPE solve, and repeats the step if not)."""
         self.grid.build(x, self.kernel.radius)
-        while True:
-            self._max_count.zero_()
-            wp.launch(
-                _fill_list,
-                dim=self.n,
-                inputs=[self.grid.id, x, self.params, self.capacity, self.count, self.index, self.w,
-                        self.dwdr_over_r, self._max_count],
-                device=self.device,
-            )
-            most = int(self._max_count.numpy()[0])
-            if most <= self.capacity:
-                self.max_neighbours = most
-                return
-            self.capacity = int(most * 1.25) + 1
-            self._allocate()
+        self._fill(x)
+        while check and not self.complete():
+            self._fill(x)
+
+    def _fill(self, x: wp.array) -> None:
+        self._max_count.zero_()
+        wp.launch(
+            _fill_list,
+            dim=self.n,
+            inputs=[self.grid.id, x, self.params, self.capacity, self.count, self.index, self.w, self.dwdr_over_r,
+                    self._max_count],
+            device=self.device,
+        )
+
+    def complete(self) -> bool:
+        """Whether the last build held every particle's neighbours (one integer read back). If not, the slots
+        grow to 1.25 times the largest count, and the list must be built again."""
+        most = int(self._max_count.numpy()[0])
+        if most <= self.capacity:
+            self.max_neighbours = most
+            return True
+        self.capacity = int(most * 1.25) + 1
+        self._allocate()
+        return False
 
     def cell_order(self, x: wp.array, permutation: wp.array) -> None:
         """Write into ``permutation`` (new index -> old index) the order of ``x`` sorted by hash-grid cell.

@@ -229,10 +229,11 @@ class ProjectionStep:
     def _launch(self, kernel, inputs):
         wp.launch(kernel, dim=self.particles.n, inputs=inputs, device=self.device)
 
-    def update_density(self) -> None:
-        """Neighbour list, rho^n and the free-surface flags for the current positions."""
+    def update_density(self, check: bool = True) -> None:
+        """Neighbour list, rho^n and the free-surface flags for the current positions (``check``: see
+        :meth:`wisph.neighbours.NeighbourList.build`)."""
         P = self.particles
-        self.neighbours.build(P.x)
+        self.neighbours.build(P.x, check)
         self._launch(_density_and_surface, [self.neighbours.pairs, P.kind, P.rho_ref, self.mass, self.operators.w0,
                                             self.rho0, self.beta, self.count_min, P.rho, P.free_surface])
 
@@ -244,12 +245,14 @@ class ProjectionStep:
         return float(self._speed_squared.numpy()[0]) ** 0.5
 
     def prepare(self, dt: float) -> None:
-        """Stages 1-4 and the PPE's assembly for a step of length ``dt``: everything before the solve."""
+        """Stages 1-4 and the PPE's assembly for a step of length ``dt``: everything before the solve. Nothing is
+        read back: whether the neighbour list held every neighbour is asked after the solve
+        (``neighbours.complete()``, as :meth:`advance` does)."""
         P, dt = self.particles, float(dt)
         if self.reorder_every > 0 and self.step_index % self.reorder_every == 0:
             self.neighbours.cell_order(P.x, self._permutation)
             P.reorder(self._permutation)
-        self.update_density()
+        self.update_density(check=False)
         pairs = self.neighbours.pairs
         self._launch(_predictor, [pairs, P.x, P.rho, P.u, P.kind, self.mass, self.eta2, self.nu, self.gravity, dt, P.u_star])
         fields = SourceFields(n=P.n, device=self.device, dt=dt, rho0=self.rho0, step=self.step_index, kind=P.kind,
@@ -270,8 +273,11 @@ class ProjectionStep:
         """Advance the particles by one step of length ``dt`` (s): prepare, solve the PPE (5), correct (6, 7)."""
         start = time.perf_counter()
         P, dt = self.particles, float(dt)
-        self.prepare(dt)
-        report = self.ppe.solve(P.p)
+        while True:  # the host waits for the solve anyway; a list that lacked slots has grown: the step again
+            self.prepare(dt)
+            report = self.ppe.solve(P.p)
+            if self.neighbours.complete():
+                break
         pairs = self.neighbours.pairs
         self._launch(_corrector, [pairs, P.x, P.rho, P.p, P.u_star, P.kind, self.mass, dt, P.u])
         self._launch(_move, [P.u, P.kind, dt, P.x])
