@@ -111,3 +111,19 @@ def test_a_step_whose_neighbour_list_lacked_slots_is_repeated():
     assert starved.capacity > 4 and starved.max_neighbours == runs[0].step.neighbours.max_neighbours
     x = [run.particles.to_numpy(["x"])["x"] for run in runs]
     assert np.abs(x[0] - x[1]).max() < 1e-6 * scene.d0
+
+
+def test_two_weighted_grid_cycles_stay_positive_semi_definite_past_two():
+    # Two plain grid cycles solve K_1 y = r_1 with (1 - (1 - t)^2) / t on an eigenvalue t of V K_1, negative past
+    # t = 2; measured t reaches 2.03 on kleefsman_3d at d0 = 0.01 m (wisph.multigrid). The weighted cycles must
+    # keep 1 - (1 - tau_1 t)(1 - tau_2 t) >= 0 up to low + high = 2.8, and stay a better solve than one cycle
+    # (a smaller error factor) over the measured spectrum [0.3, 2.03].
+    from wisph.multigrid import cycle_weights
+
+    tau = cycle_weights(2, 0.3, 2.5)
+    t = np.linspace(0.0, 2.8, 2801)
+    error = (1.0 - tau[0] * t) * (1.0 - tau[1] * t)
+    assert error.max() <= 1.0 + 1e-12
+    measured = (t >= 0.3) & (t <= 2.03)
+    assert np.abs(error[measured]).max() < np.abs(1.0 - t[measured]).max()
+    assert cycle_weights(1, 0.3, 2.5) == [1.0]

@@ -30,10 +30,14 @@ M is symmetric and positive definite, so CG applies:
 
 - Each piece is a fixed linear map and each cycle is symmetric, so M is symmetric.
 - With S the fine smoother's error map and C that of the coarse step, I - M K = S C S, where C <= I in the
-  K-inner product (any c > 0, any positive definite coarse solve) and S contracts in the K-norm; so M K > 0.
-- m grid cycles from zero solve the first grid's K_1 y = r_1 with (I - (I - V K_1)^m) K_1^-1, V one cycle:
-  symmetric, and positive definite when the eigenvalues of V K_1 lie in (0, 2) (then 1 - (1 - t)^m > 0).
-  Measured on kleefsman_3d at d0 = 0.02 m: they lie in [0.38, 1.72].
+  K-inner product (any c > 0, any positive semi-definite coarse solve) and S contracts in the K-norm; so M K > 0.
+- The grid cycles solve the first grid's K_1 y = r_1 as y_k = y_{k-1} + tau_k V (r_1 - K_1 y_{k-1}) from
+  y_0 = 0, V one cycle (:func:`cycle_weights`): symmetric, and positive semi-definite while every eigenvalue
+  t of V K_1 keeps prod_k (1 - tau_k t) <= 1. With over-correction on every grid V K_1 is not bounded by 2:
+  measured on kleefsman_3d, t lies in [0.39, 1.80] at d0 = 0.02 m and in [0.30, 2.03] at d0 = 0.01 m, where
+  two plain cycles (tau = 1, safe up to t = 2) would make M indefinite. The weights are the Chebyshev ones
+  for [``cycle_low``, ``cycle_high``] = [0.3, 2.5], safe up to t = 2.8, and take as many iterations as plain
+  cycles where those are safe.
 - Every level's matrix is a weakly diagonally dominant M-matrix, so the eigenvalues of D^-1 K lie in (0, 2]
   and damped Jacobi contracts for ``omega`` < 1; the Chebyshev solve is positive definite for any
   ``coarsest_low`` in (0, 2) (:func:`chebyshev_coefficients`).
@@ -49,11 +53,12 @@ Why these choices:
   iterations on the case below instead of 16. Two cycles cost two passes over the grids, which are cheap in
   bytes next to the particles' passes (a grid cell stands for 2^d particles).
 - Chebyshev on the coarsest grid reduces its smoothest error far faster than Jacobi for the same number of
-  sweeps; damped Jacobi there left the second cycle no better than the first.
+  sweeps: with 16 damped-Jacobi sweeps there, two cycles took 15 iterations at d0 = 0.014 m, with 16
+  Chebyshev steps 13.
 
 Measured on kleefsman_3d at d0 = 0.02 m (147 244 particles, cutoff 2h, a step at t = 0.01 s, tolerance 1e-6):
-omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16; two grid cycles
-with the Chebyshev coarsest solve take 10. See benchmarks/RESULTS.md for the sweeps. On the GPU the sums into
+omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16; two weighted grid
+cycles with the Chebyshev coarsest solve take 11. See benchmarks/RESULTS.md for the sweeps. On the GPU the sums into
 coarse cells use atomics, so their order, and the last bits of M, vary from run to run (see the README on
 reproducibility).
 """
@@ -212,15 +217,16 @@ def _fine_restrict(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(d
 
 
 @wp.kernel
-def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: int, jacobi: wp.array(dtype=wp.float64),
-                  omega: wp.float64, correction: wp.float64, w: wp.array(dtype=wp.float64)):
-    """w = omega D^-1 r (the pre-smoothing) + the prolonged coarse correction (the last cycle's y, plus the
-    earlier cycles' u when there are several)."""
+def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: int, weight: wp.float64,
+                  jacobi: wp.array(dtype=wp.float64), omega: wp.float64, correction: wp.float64,
+                  w: wp.array(dtype=wp.float64)):
+    """w = omega D^-1 r (the pre-smoothing) + the prolonged coarse correction (the last cycle's y times its
+    weight, plus the earlier cycles' u when there are several)."""
     i = wp.tid()
     I = aggregate[i]
     w[i] = omega * jacobi[i]
     if I >= 0:
-        y = coarse.y[I]
+        y = weight * coarse.y[I]
         if cycles > 1:
             y += coarse.u[I]
         w[i] = w[i] + correction * y
@@ -271,13 +277,14 @@ def _grid_postsmooth(level: Level, omega: wp.float64, clear: int):
 
 
 @wp.kernel
-def _grid_next_cycle(level: Level, first: int):
-    """Between two cycles on the first grid: u += y (u = y after the first) and r -= K y, the residual left."""
+def _grid_next_cycle(level: Level, first: int, weight: wp.float64):
+    """Between two cycles on the first grid: u += weight y (u = weight y after the first) and r -= weight K y,
+    the residual left."""
     cell = wp.tid()
-    y = level.y[cell]
+    y = weight * level.y[cell]
     level.u[cell] = wp.where(first == 1, y, level.u[cell] + y)
     if level.diag[cell] != wp.float64(0.0):
-        level.r[cell] = level.r[cell] - _grid_apply(level, cell, level.y)
+        level.r[cell] = level.r[cell] - weight * _grid_apply(level, cell, level.y)
 
 
 @wp.kernel
@@ -303,6 +310,18 @@ def _chebyshev_step(level: Level, source: wp.array(dtype=wp.float64), target: wp
         d += scale * inv * (r - _grid_apply(level, cell, source))
     level.d[cell] = d
     target[cell] = source[cell] + d
+
+
+def cycle_weights(cycles: int, low: float, high: float) -> list[float]:
+    """Weights tau_k of the grid cycles: y_k = y_{k-1} + tau_k V (r_1 - K_1 y_{k-1}) from y_0 = 0, so that
+    the error after them is prod_k (1 - tau_k t) for an eigenvalue t of V K_1. One cycle has weight 1; more
+    take the reciprocals of the Chebyshev nodes of [low, high], the best polynomial of that degree for a
+    spectrum there. The map r_1 -> y is symmetric, and positive semi-definite wherever the product is at most
+    1: for two cycles up to t = 1/tau_1 + 1/tau_2 = low + high (2 for two plain cycles)."""
+    if cycles == 1:
+        return [1.0]
+    middle, half = 0.5 * (high + low), 0.5 * (high - low)
+    return [1.0 / (middle + half * math.cos((2 * k - 1) * math.pi / (2 * cycles))) for k in range(1, cycles + 1)]
 
 
 def chebyshev_coefficients(steps: int, low: float, high: float = 2.0) -> list[tuple[float, float]]:
@@ -331,13 +350,14 @@ class Multigrid:
 
     ``lo``/``hi`` bound the particles (those outside are clamped into the edge cells), ``aggregate`` is the
     level-1 cell size in units of d0, ``omega`` the Jacobi damping (< 1), ``correction`` the scale of the
-    coarse correction (0 < c < 2) and ``cycles`` the number of grid V-cycles that solve for the first grid's
-    correction; see the module docstring.
+    coarse correction (0 < c < 2), ``cycles`` the number of grid V-cycles that solve for the first grid's
+    correction and [``cycle_low``, ``cycle_high``] the spectrum their weights are made for; see the module
+    docstring.
     """
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
                  omega: float = 0.9, coarsest: int = 200, coarsest_sweeps: int = 16, correction: float = 1.5,
-                 cycles: int = 2, coarsest_low: float = 0.02):
+                 cycles: int = 2, coarsest_low: float = 0.02, cycle_low: float = 0.3, cycle_high: float = 2.5):
         self.device = wp.get_device(device)
         self.omega = wp.float64(omega)
         self.correction = wp.float64(correction)
@@ -354,6 +374,9 @@ class Multigrid:
         if cycles < 1:
             raise ValueError(f"cycles = {cycles}; allowed: an integer >= 1")
         self.cycles = int(cycles)
+        if not 0.0 < cycle_low < cycle_high:
+            raise ValueError(f"cycle interval [{cycle_low}, {cycle_high}]; allowed: 0 < low < high")
+        self._weights = cycle_weights(self.cycles, cycle_low, cycle_high)
         self.lo = wp.vec3(*[float(v) for v in list(lo)[:dimension]], *([0.0] * (3 - dimension)))
         self.cell_size = float(aggregate * d0)
         extent = np.asarray(hi, dtype=np.float64)[:dimension] - np.asarray(lo, dtype=np.float64)[:dimension]
@@ -413,10 +436,11 @@ class Multigrid:
         wp.launch(_fine_restrict, dim=n, inputs=[pairs, a, diag, r, z, omega, self.aggregate, levels[0]], device=dev)
         for cycle in range(self.cycles):
             if cycle > 0:
-                wp.launch(_grid_next_cycle, dim=self.cells(levels[0]), inputs=[levels[0], int(cycle == 1)], device=dev)
+                wp.launch(_grid_next_cycle, dim=self.cells(levels[0]),
+                          inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1])], device=dev)
             self._grid_cycle(last_cycle=cycle == self.cycles - 1)
-        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, z, omega, self.correction, w],
-                  device=dev)
+        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
+                                                z, omega, self.correction, w], device=dev)
         wp.launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
 
     def _grid_cycle(self, last_cycle: bool) -> None:
