@@ -3,7 +3,7 @@
 For each case it prints one row: particles, ms per step (median), PPE iterations per step, ms per PPE
 iteration and that iteration's memory floor, neighbour-build ms, GPU memory in use, particle-steps per
 second. The floor is the bytes one PCG iteration's kernels must move with perfect caching (each array read or
-written once per kernel: 8 bytes per stored pair for index and coefficient, 156 bytes per row for the
+written once per kernel: 8 bytes per stored pair for index and coefficient, 132 bytes per row for the
 vectors; see ``iteration_bytes``) divided by the device-to-device copy bandwidth measured here.
 
 It also checks the fast path against the simple one on the same state: the PPE is solved from the same warm
@@ -64,22 +64,22 @@ def copy_bandwidth(device, megabytes: int = 1024) -> float:
 def iteration_bytes(simulation: Simulation) -> int:
     """Bytes one PCG iteration moves with perfect caching (each array read or written once per kernel).
 
-    CG (wisph.ppe: _matvec, three inner products, _step_solution, _finish_iteration, _step_direction): per
+    CG (wisph.ppe: _matvec with p.Ap, _step_solution, _residual_dots, _finish_iteration, _step_direction): per
     stored pair an int32 index and a float32 coefficient; per row the count (4), direction gather, diag and
-    product (24), p.Ap (16), x, r, p, Ap, inv_diag read and x, r, z written (64), r.z and r.r (24), z, p read
-    and p written (24). The multigrid V-cycle (wisph.multigrid) adds two more sweeps over the pairs
-    (restriction residual and post-smoothing) with 112 bytes per row for its vectors, and on every coarse
-    level two stencil sweeps (8 bytes per coefficient) and about ten float64 vector passes per cell.
+    product (24), x, r, p, Ap, inv_diag read and x, r, z written (64), r and z for r.z and r.r (16), z, p read
+    and p written (24). The multigrid cycle (wisph.multigrid) adds two more sweeps over the pairs (restriction
+    residual and post-smoothing) with 96 bytes per row for its vectors, and for each of its grid cycles, on
+    every grid, two stencil sweeps (8 bytes per coefficient) and about ten float64 vector passes per cell.
     """
     nl = simulation.step.neighbours
     pairs = int(nl.count.numpy().sum())
-    total = 8 * pairs + (4 + 24 + 16 + 64 + 24 + 24) * nl.n
+    total = 8 * pairs + (4 + 24 + 64 + 16 + 24) * nl.n
     multigrid = simulation.step.ppe.multigrid
     if multigrid is not None:
-        total += 16 * pairs + 112 * nl.n
+        total += 16 * pairs + 96 * nl.n
         for level, stencil in zip(multigrid.levels, multigrid.stencils):
             cells = multigrid.cells(level)
-            total += 2 * 8 * cells * stencil + 80 * cells
+            total += multigrid.cycles * (2 * 8 * cells * stencil + 80 * cells)
     return total
 
 

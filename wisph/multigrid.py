@@ -426,7 +426,8 @@ class Multigrid:
             wp.launch(_invert_diagonal, dim=self.cells(level), inputs=[level], device=dev)
 
     def apply(self, pairs: Pairs, a: wp.array, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array) -> None:
-        """z = M r, one V(1,1)-cycle. On entry z holds D^-1 r (as the PCG kernels of :mod:`wisph.ppe` leave it),
+        """z = M r: the two-level cycle over the particles, its correction from ``cycles`` grid cycles (module
+        docstring). On entry z holds D^-1 r (as the PCG kernels of :mod:`wisph.ppe` leave it),
         from which the pre-smoothing from zero, omega D^-1 r, is taken.
 
         Every level's r is zero between cycles (each cycle's last reader clears it), so that the restrictions
