@@ -110,32 +110,8 @@ def row_product(pairs: Pairs, i: int, a: wp.array(dtype=wp.float32), diag: wp.ar
     return s
 
 
-@wp.kernel
-def _residual_start(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
-                    inv_diag: wp.array(dtype=wp.float64), rhs: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64),
-                    row_type: wp.array(dtype=wp.int32), r: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64),
-                    p: wp.array(dtype=wp.float64)):
-    i = wp.tid()
-    if row_type[i] != UNKNOWN:
-        x[i] = wp.float64(0.0)
-    ri = rhs[i] - row_product(pairs, i, a, diag, x)
-    r[i] = ri
-    z[i] = ri * inv_diag[i]
-    p[i] = ri * inv_diag[i]
-
-
-@wp.kernel
-def _check_start(rz: wp.array(dtype=wp.float64), rr: wp.array(dtype=wp.float64), bb: wp.array(dtype=wp.float64),
-                 tol2: wp.float64, max_iterations: int, sums: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32),
-                 iterations: wp.array(dtype=wp.int32), running: wp.array(dtype=wp.int32)):
-    iterations[0] = 0
-    for k in range(3):
-        sums[k] = wp.float64(0.0)
-    done[0] = wp.where(rr[0] <= tol2 * bb[0], 1, 0)
-    running[0] = wp.where(done[0] == 0 and max_iterations > 0, 1, 0)
-
-
 TILE = 256  # rows per block of the kernels that also reduce (block sum, then one atomic add per block)
+SUMS = 4  # the solve's sums: p.Ap, r.z, r.r (of the running iteration) and b.b (of the start)
 
 
 @wp.func
@@ -145,6 +121,56 @@ def _block_sum(value: wp.float64, lane: int, sums: wp.array(dtype=wp.float64), k
     total = wp.tile_sum(wp.tile(value))
     if lane % wp.block_dim() == 0:
         wp.atomic_add(sums, k, total[0])
+
+
+@wp.func
+def _clear(sums: wp.array(dtype=wp.float64)):
+    for k in range(SUMS):
+        sums[k] = wp.float64(0.0)
+
+
+@wp.kernel
+def _clear_sums(sums: wp.array(dtype=wp.float64)):
+    _clear(sums)
+
+
+def _launch_blocks(kernel, n: int, inputs, device) -> None:
+    """A kernel that reduces over blocks of TILE rows (``block, lane = wp.tid()``): ceil(n / TILE) blocks."""
+    wp.launch(kernel, dim=[(n + TILE - 1) // TILE, TILE], inputs=inputs, block_dim=TILE, device=device)
+
+
+@wp.kernel
+def _residual_start(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
+                    inv_diag: wp.array(dtype=wp.float64), rhs: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64),
+                    row_type: wp.array(dtype=wp.int32), r: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64),
+                    p: wp.array(dtype=wp.float64), sums: wp.array(dtype=wp.float64)):
+    """r = rhs - K x (x zero on the rows that are not unknowns), z = p = D^-1 r, and sums[3] += b . b."""
+    block, lane = wp.tid()
+    i = block * TILE + lane
+    bb = wp.float64(0.0)
+    if i < x.shape[0]:
+        if row_type[i] != UNKNOWN:
+            x[i] = wp.float64(0.0)
+        ri = rhs[i] - row_product(pairs, i, a, diag, x)
+        r[i] = ri
+        z[i] = ri * inv_diag[i]
+        p[i] = ri * inv_diag[i]
+        bb = rhs[i] * rhs[i]
+    _block_sum(bb, lane, sums, 3)
+
+
+@wp.kernel
+def _check_start(rz: wp.array(dtype=wp.float64), rr: wp.array(dtype=wp.float64), bb: wp.array(dtype=wp.float64),
+                 tol2: wp.float64, max_iterations: int, sums: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32),
+                 iterations: wp.array(dtype=wp.int32), running: wp.array(dtype=wp.int32)):
+    """Take the start's sums (r.z, r.r, b.b), test convergence, and clear the sums for the first iteration."""
+    iterations[0] = 0
+    rz[0] = sums[1]
+    rr[0] = sums[2]
+    bb[0] = sums[3]
+    _clear(sums)
+    done[0] = wp.where(rr[0] <= tol2 * bb[0], 1, 0)
+    running[0] = wp.where(done[0] == 0 and max_iterations > 0, 1, 0)
 
 
 @wp.kernel
@@ -204,8 +230,7 @@ def _finish_iteration(rz: wp.array(dtype=wp.float64), rr: wp.array(dtype=wp.floa
         rr[0] = sums[2]
         if rr[0] <= tol2 * bb[0]:
             done[0] = 1
-    for k in range(3):
-        sums[k] = wp.float64(0.0)
+    _clear(sums)
     running[0] = wp.where(done[0] == 0 and iterations[0] < max_iterations, 1, 0)
 
 
@@ -230,33 +255,6 @@ def _step_direction(z: wp.array(dtype=wp.float64), beta: wp.array(dtype=wp.float
 def _jacobi(r: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64)):
     i = wp.tid()
     z[i] = r[i] * inv_diag[i]
-
-
-@wp.kernel
-def _zero_scalar(out: wp.array(dtype=wp.float64)):
-    out[0] = wp.float64(0.0)
-
-
-@wp.kernel
-def _dot(a: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
-    block, lane = wp.tid()
-    s = wp.tile_sum(wp.tile_map(wp.mul, wp.tile_load(a, shape=TILE, offset=block * TILE),
-                                wp.tile_load(b, shape=TILE, offset=block * TILE)))  # zero-filled past n
-    if lane == 0:
-        wp.atomic_add(out, 0, s[0])
-
-
-def inner(a: wp.array, b: wp.array, out: wp.array) -> None:
-    """out[0] = a . b in float64 on the device: block sums, one atomic add per block. It allocates nothing, so it
-    may sit in the body of a CUDA graph's device-side loop (``wp.utils.array_inner`` allocates scratch)."""
-    wp.launch(_zero_scalar, dim=1, inputs=[out], device=out.device)
-    wp.launch_tiled(_dot, dim=[(a.shape[0] + TILE - 1) // TILE], inputs=[a, b, out], block_dim=TILE,
-                    device=out.device)
-
-
-def _launch_blocks(kernel, n: int, inputs, device) -> None:
-    """A kernel that reduces over blocks of TILE rows (``block, lane = wp.tid()``): ceil(n / TILE) blocks."""
-    wp.launch(kernel, dim=[(n + TILE - 1) // TILE, TILE], inputs=inputs, block_dim=TILE, device=device)
 
 
 class PressureSolver:
@@ -303,10 +301,11 @@ class PressureSolver:
         self.r, self.z, self.direction, self.ap = new(), new(), new(), new()
         scalar = lambda dtype=wp.float64: wp.zeros(1, dtype=dtype, device=self.device)  # noqa: E731
         self.rz, self.rr, self.bb, self.beta = (scalar() for _ in range(4))
-        self.sums = wp.zeros(3, dtype=wp.float64, device=self.device)  # p.Ap, r.z, r.r of the running iteration
+        self.sums = wp.zeros(SUMS, dtype=wp.float64, device=self.device)
         self.done, self.iterations, self.running = scalar(wp.int32), scalar(wp.int32), scalar(wp.int32)
         self._outcome = wp.zeros(4, dtype=wp.float64, device=self.device)
-        self._running, self._scratch = scalar(wp.int32), wp.zeros(3, dtype=wp.float64, device=self.device)  # for apply_matrix
+        # a "done" flag left at 0 (the start's sums, apply_matrix) and apply_matrix's own sums
+        self._never_done, self._scratch = scalar(wp.int32), wp.zeros(SUMS, dtype=wp.float64, device=self.device)
         self.a = None
         self._graphs = {}  # captured solves by the addresses they were captured with
 
@@ -323,16 +322,15 @@ class PressureSolver:
             self.multigrid.build(nl.pairs, self.a, self.diag, x, self.row_type)
 
     def _start(self, p: wp.array) -> None:
-        """r = rhs - K p, z = D^-1 r, the first direction, and the convergence flags."""
+        """r = rhs - K p, z = M r, the first direction, and the convergence flags."""
         nl, dev, n = self.neighbours, self.device, self.neighbours.n
-        wp.launch(_residual_start, dim=n, inputs=[nl.pairs, self.a, self.diag, self.inv_diag, self.rhs, p,
-                                                  self.row_type, self.r, self.z, self.direction], device=dev)
+        wp.launch(_clear_sums, dim=1, inputs=[self.sums], device=dev)
+        _launch_blocks(_residual_start, n, [nl.pairs, self.a, self.diag, self.inv_diag, self.rhs, p, self.row_type,
+                                            self.r, self.z, self.direction, self.sums], dev)
         if self.multigrid is not None:
             self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z)
             wp.copy(self.direction, self.z)
-        inner(self.r, self.z, self.rz)
-        inner(self.r, self.r, self.rr)
-        inner(self.rhs, self.rhs, self.bb)
+        _launch_blocks(_residual_dots, n, [self.r, self.z, self._never_done, self.sums], dev)
         wp.launch(_check_start, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
                                                self.max_iterations, self.sums, self.done, self.iterations,
                                                self.running], device=dev)
@@ -353,7 +351,7 @@ class PressureSolver:
 
     def apply_matrix(self, v: wp.array, out: wp.array) -> None:
         """out = K v with the assembled matrix, by the kernel the solve uses (for analysis and tests)."""
-        _launch_blocks(_matvec, self.neighbours.n, [self.neighbours.pairs, self.a, self.diag, v, self._running,
+        _launch_blocks(_matvec, self.neighbours.n, [self.neighbours.pairs, self.a, self.diag, v, self._never_done,
                                                     out, self._scratch], self.device)
 
     def apply_preconditioner(self, v: wp.array, out: wp.array) -> None:
