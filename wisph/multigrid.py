@@ -15,8 +15,10 @@ Hierarchy (rebuilt every step, after the PPE is assembled):
   (a grid coarser than about 200 cells made the cycle worse, not better, in the measurements below).
 
 Every coarse matrix is the Galerkin product K_{l+1} = P^T K_l P with piecewise-constant P (a sum of the
-entries over pairs of aggregates), stored densely on its grid as a stencil of (2R + 1)^d coefficients per cell,
-where R = ceil(cutoff / (aggregate d0)) on level 1 and 1 above it. The products of an M-matrix stay M-matrices
+entries over pairs of aggregates), stored densely on its grid as a stencil of (2R + 1)^3 coefficients per cell
+(slot-major, ``[s * cells + cell]``, so that neighbouring threads read neighbouring addresses), where
+R = ceil(cutoff / (aggregate d0)) on level 1 and 1 above it; a reach of 1 is kept on every axis, in 2D too,
+for the unrolled 27-point stencil (the coefficients off the plane are zero). The products of an M-matrix stay M-matrices
 (diagonally dominant, non-positive couplings), so damped Jacobi is a valid smoother on every level.
 
 The preconditioner z = M r is one symmetric two-level cycle over the particles: damped-Jacobi pre-smoothing
@@ -24,7 +26,8 @@ from zero, the residual restricted by summation, the first grid's correction pro
 scaled by ``correction``, the same smoothing after. The first grid's correction is ``cycles`` V(1,1)-cycles
 over the grids (the same pieces, level by level), each on the residual the earlier ones left. The coarsest
 grid is solved by ``coarsest_sweeps`` steps of Chebyshev iteration on D^-1 K over [``coarsest_low``, 2]
-(:func:`chebyshev_coefficients`), started from zero.
+(:func:`chebyshev_coefficients`), started from zero; being linear in r, those steps are run once per step on
+the unit residuals of all its cells, and each cycle applies the resulting matrix in one launch.
 
 M is symmetric and positive definite, so CG applies:
 
@@ -81,15 +84,14 @@ class Level:
     """One coarse grid: cell counts, stencil reach, and the matrix and vectors of its cells."""
 
     dims: wp.vec3i
-    reach: wp.vec3i  # stencil half-width per axis (0 on z in 2D)
+    reach: wp.vec3i  # stencil half-width per axis: (1, 1, 1) on every grid but a first one finer than the cutoff
     diag: wp.array(dtype=wp.float64)
     inv_diag: wp.array(dtype=wp.float64)
-    off: wp.array(dtype=wp.float64)  # [cell * stencil + s]: K between the cell and cell + offset(s)
+    off: wp.array(dtype=wp.float64)  # [s * cells + cell]: K between the cell and cell + offset(s)
     r: wp.array(dtype=wp.float64)
     x: wp.array(dtype=wp.float64)
     y: wp.array(dtype=wp.float64)
     u: wp.array(dtype=wp.float64)  # first grid, with cycles > 1: the corrections of the earlier cycles
-    d: wp.array(dtype=wp.float64)  # coarsest grid: the Chebyshev step
 
 
 @wp.func
@@ -120,16 +122,35 @@ def _stencil_size(reach: wp.vec3i) -> int:
 
 
 @wp.func
+def _grid_apply_at(level: Level, cell: int, v: wp.array(dtype=wp.float64), columns: int, column: int) -> wp.float64:
+    """(K_l V)[cell, column] for V stored as [cell * columns + column] (a vector: 1 column)."""
+    cells = level.diag.shape[0]
+    c = _coords(cell, level.dims)
+    s = level.diag[cell] * v[cell * columns + column]
+    if level.reach[0] == 1 and level.reach[1] == 1 and level.reach[2] == 1:
+        # The 3 x 3 x 3 stencil unrolled, without a branch, so that its 27 loads are independent: a neighbour
+        # past the grid's edge has coefficient 0 and its index is clamped into the grid (in 2D the 18
+        # coefficients off the plane are 0). Twice as fast as the loop below on the H100 (benchmarks/RESULTS.md).
+        hi = level.dims - wp.vec3i(1, 1, 1)
+        for dx in range(3):
+            ix = wp.clamp(c[0] + dx - 1, 0, hi[0]) * level.dims[1]
+            for dy in range(3):
+                iy = (ix + wp.clamp(c[1] + dy - 1, 0, hi[1])) * level.dims[2]
+                for dz in range(3):
+                    neighbour = iy + wp.clamp(c[2] + dz - 1, 0, hi[2])
+                    s += level.off[((dx * 3 + dy) * 3 + dz) * cells + cell] * v[neighbour * columns + column]
+    else:
+        for k in range(_stencil_size(level.reach)):
+            value = level.off[k * cells + cell]
+            if value != wp.float64(0.0):
+                s += value * v[_flat(c + _stencil_offset(k, level.reach), level.dims) * columns + column]
+    return s
+
+
+@wp.func
 def _grid_apply(level: Level, cell: int, v: wp.array(dtype=wp.float64)) -> wp.float64:
     """(K_l v)_cell."""
-    s = level.diag[cell] * v[cell]
-    c = _coords(cell, level.dims)
-    size = _stencil_size(level.reach)
-    for k in range(size):
-        value = level.off[cell * size + k]
-        if value != wp.float64(0.0):
-            s += value * v[_flat(c + _stencil_offset(k, level.reach), level.dims)]
-    return s
+    return _grid_apply_at(level, cell, v, 1, 0)
 
 
 # ---- building the hierarchy ---------------------------------------------------------------------------------
@@ -155,7 +176,7 @@ def _coarsen_particles(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.arr
     if I < 0:
         return
     n = pairs.count.shape[0]
-    size = _stencil_size(coarse.reach)
+    cells = coarse.diag.shape[0]
     cI = _coords(I, coarse.dims)
     d = diag[i]
     for k in range(pairs.count[i]):
@@ -170,7 +191,7 @@ def _coarsen_particles(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.arr
                 delta = wp.vec3i(wp.clamp(delta[0], -coarse.reach[0], coarse.reach[0]),
                                  wp.clamp(delta[1], -coarse.reach[1], coarse.reach[1]),
                                  wp.clamp(delta[2], -coarse.reach[2], coarse.reach[2]))
-                wp.atomic_add(coarse.off, I * size + _stencil_index(delta, coarse.reach), -wp.float64(aij))
+                wp.atomic_add(coarse.off, _stencil_index(delta, coarse.reach) * cells + I, -wp.float64(aij))
     wp.atomic_add(coarse.diag, I, d)
 
 
@@ -182,17 +203,17 @@ def _coarsen_grid(fine: Level, coarse: Level):
         return
     c = _coords(cell, fine.dims)
     I = _flat(c / 2, coarse.dims)
-    size = _stencil_size(fine.reach)
-    coarse_size = _stencil_size(coarse.reach)
-    for k in range(size):
-        value = fine.off[cell * size + k]
+    cells = fine.diag.shape[0]
+    coarse_cells = coarse.diag.shape[0]
+    for k in range(_stencil_size(fine.reach)):
+        value = fine.off[k * cells + cell]
         if value != wp.float64(0.0):
             J = c + _stencil_offset(k, fine.reach)
             delta = J / 2 - c / 2
             if delta[0] == 0 and delta[1] == 0 and delta[2] == 0:
                 d += value
             else:
-                wp.atomic_add(coarse.off, I * coarse_size + _stencil_index(delta, coarse.reach), value)
+                wp.atomic_add(coarse.off, _stencil_index(delta, coarse.reach) * coarse_cells + I, value)
     wp.atomic_add(coarse.diag, I, d)
 
 
@@ -218,10 +239,11 @@ def _fine_restrict(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(d
 
 @wp.kernel
 def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: int, weight: wp.float64,
-                  jacobi: wp.array(dtype=wp.float64), omega: wp.float64, correction: wp.float64,
+                  jacobi: wp.array(dtype=wp.float64), omega: wp.float64, correction: wp.float64, clear: int,
                   w: wp.array(dtype=wp.float64)):
     """w = omega D^-1 r (the pre-smoothing) + the prolonged coarse correction (the last cycle's y times its
-    weight, plus the earlier cycles' u when there are several)."""
+    weight, plus the earlier cycles' u when there are several); with ``clear`` (the first grid is the
+    coarsest) the first grid's r is cleared for the next application."""
     i = wp.tid()
     I = aggregate[i]
     w[i] = omega * jacobi[i]
@@ -230,6 +252,8 @@ def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: in
         if cycles > 1:
             y += coarse.u[I]
         w[i] = w[i] + correction * y
+        if clear == 1:
+            coarse.r[I] = wp.float64(0.0)
 
 
 @wp.kernel
@@ -255,10 +279,15 @@ def _grid_restrict(fine: Level, coarse: Level):
 
 
 @wp.kernel
-def _grid_prolong(fine: Level, coarse: Level, correction: wp.float64):
+def _grid_prolong(fine: Level, coarse: Level, correction: wp.float64, clear: int):
+    """x += c y_coarse; with ``clear`` (the coarse grid is the coarsest) its r is cleared for the next cycle's
+    restriction: every cell of it that holds a residual has a child here."""
     cell = wp.tid()
     if fine.diag[cell] != wp.float64(0.0):
-        fine.x[cell] = fine.x[cell] + correction * coarse.y[_flat(_coords(cell, fine.dims) / 2, coarse.dims)]
+        I = _flat(_coords(cell, fine.dims) / 2, coarse.dims)
+        fine.x[cell] = fine.x[cell] + correction * coarse.y[I]
+        if clear == 1:
+            coarse.r[I] = wp.float64(0.0)
 
 
 @wp.kernel
@@ -288,28 +317,44 @@ def _grid_next_cycle(level: Level, first: int, weight: wp.float64):
 
 
 @wp.kernel
-def _chebyshev_first(level: Level, scale: wp.float64):
-    """The first Chebyshev step from zero on the coarsest grid: d = x = D^-1 r / theta."""
-    cell = wp.tid()
-    d = scale * level.inv_diag[cell] * level.r[cell]
-    level.d[cell] = d
-    level.x[cell] = d
+def _chebyshev_first(level: Level, scale: wp.float64, d: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64)):
+    """The first Chebyshev step from zero on the coarsest grid, for the unit residual of every cell at once
+    (column j, stored [cell * cells + j]): d = x = D^-1 e_j / theta."""
+    cell, j = wp.tid()
+    k = cell * level.diag.shape[0] + j
+    value = wp.where(cell == j, scale * level.inv_diag[cell], wp.float64(0.0))
+    d[k] = value
+    x[k] = value
 
 
 @wp.kernel
-def _chebyshev_step(level: Level, source: wp.array(dtype=wp.float64), target: wp.array(dtype=wp.float64),
-                    keep: wp.float64, scale: wp.float64, last: int):
-    """d = keep d + scale D^-1 (r - K source), target = source + d; the last step clears r for the next cycle."""
-    cell = wp.tid()
-    r = level.r[cell]
-    if last == 1:
-        level.r[cell] = wp.float64(0.0)
-    d = keep * level.d[cell]
+def _chebyshev_step(level: Level, d: wp.array(dtype=wp.float64), source: wp.array(dtype=wp.float64),
+                    target: wp.array(dtype=wp.float64), keep: wp.float64, scale: wp.float64):
+    """One further step for every column: d = keep d + scale D^-1 (e_j - K source), target = source + d."""
+    cell, j = wp.tid()
+    cells = level.diag.shape[0]
+    k = cell * cells + j
+    step = keep * d[k]
     inv = level.inv_diag[cell]
     if inv != wp.float64(0.0):
-        d += scale * inv * (r - _grid_apply(level, cell, source))
-    level.d[cell] = d
-    target[cell] = source[cell] + d
+        e = wp.where(cell == j, wp.float64(1.0), wp.float64(0.0))
+        step += scale * inv * (e - _grid_apply_at(level, cell, source, cells, j))
+    d[k] = step
+    target[k] = source[k] + step
+
+
+@wp.kernel
+def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level):
+    """y = S r on the coarsest grid (S the Chebyshev solve as a matrix, [cell * cells + j]): one block per cell,
+    its lanes share the row and the block sums it (on the CPU a block is one thread)."""
+    cell, lane = wp.tid()
+    cells = level.diag.shape[0]
+    s = wp.float64(0.0)
+    for j in range(lane, cells, wp.block_dim()):
+        s += solve[cell * cells + j] * level.r[j]
+    total = wp.tile_sum(wp.tile(s))
+    if lane == 0:
+        level.y[cell] = total[0]
 
 
 def cycle_weights(cycles: int, low: float, high: float) -> list[float]:
@@ -385,7 +430,8 @@ class Multigrid:
         self.levels: list[Level] = []
         self.stencils: list[int] = []
         while True:
-            reaches = [reach if dims[axis] > 1 else 0 for axis in range(3)]
+            # a reach of 1 is kept on every axis, in 2D too, for the unrolled stencil of _grid_apply_at
+            reaches = [reach if reach == 1 or dims[axis] > 1 else 0 for axis in range(3)]
             self.levels.append(self._level(dims, reaches))
             if math.prod(dims) <= coarsest or max(dims) == 1:
                 break
@@ -393,6 +439,11 @@ class Multigrid:
             reach = 1
         self.aggregate = wp.zeros(n, dtype=wp.int32, device=self.device)
         self._w = wp.zeros(n, dtype=wp.float64, device=self.device)
+        cells = self.cells(self.levels[-1])
+        # the coarsest solve as a matrix S (cells x cells), and the Chebyshev steps' work matrices
+        self._solve, self._step, self._iterate = (wp.zeros(cells * cells, dtype=wp.float64, device=self.device)
+                                                  for _ in range(3))
+        self._lanes = 32 if self.device.is_cuda else 1  # threads per row of the coarsest solve
 
     def _level(self, dims, reaches) -> Level:
         cells = math.prod(dims)
@@ -402,7 +453,7 @@ class Multigrid:
         level.reach = wp.vec3i(*reaches)
         new = lambda size: wp.zeros(size, dtype=wp.float64, device=self.device)  # noqa: E731
         level.diag, level.inv_diag, level.off = new(cells), new(cells), new(cells * stencil)
-        level.r, level.x, level.y, level.u, level.d = (new(cells) for _ in range(5))
+        level.r, level.x, level.y, level.u = (new(cells) for _ in range(4))
         self.stencils.append(stencil)
         return level
 
@@ -424,6 +475,21 @@ class Multigrid:
             wp.launch(_coarsen_grid, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         for level in self.levels:
             wp.launch(_invert_diagonal, dim=self.cells(level), inputs=[level], device=dev)
+        self._build_coarsest_solve()
+
+    def _build_coarsest_solve(self) -> None:
+        """S, the map r -> y of ``coarsest_sweeps`` Chebyshev steps from zero on the coarsest grid
+        (:func:`chebyshev_coefficients`): the steps run on the unit residuals of all its cells at once, so that
+        each grid cycle then solves the coarsest grid in one launch instead of one per step."""
+        dev, last = self.device, self.levels[-1]
+        cells = self.cells(last)
+        source, target = self._iterate, self._solve
+        wp.launch(_chebyshev_first, dim=[cells, cells], inputs=[last, wp.float64(self._chebyshev[0][1]), self._step,
+                                                              source], device=dev)
+        for keep, scale in self._chebyshev[1:]:  # an odd count of steps: the last lands in S
+            wp.launch(_chebyshev_step, dim=[cells, cells],
+                      inputs=[last, self._step, source, target, wp.float64(keep), wp.float64(scale)], device=dev)
+            source, target = target, source
 
     def apply(self, pairs: Pairs, a: wp.array, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array) -> None:
         """z = M r: the two-level cycle over the particles, its correction from ``cycles`` grid cycles (module
@@ -441,7 +507,7 @@ class Multigrid:
                           inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1])], device=dev)
             self._grid_cycle(last_cycle=cycle == self.cycles - 1)
         wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
-                                                z, omega, self.correction, w], device=dev)
+                                                z, omega, self.correction, int(len(levels) == 1), w], device=dev)
         wp.launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
 
     def _grid_cycle(self, last_cycle: bool) -> None:
@@ -452,15 +518,11 @@ class Multigrid:
             wp.launch(_grid_presmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
             wp.launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         last = levels[-1]
-        wp.launch(_chebyshev_first, dim=self.cells(last), inputs=[last, wp.float64(self._chebyshev[0][1])], device=dev)
-        source, target = last.x, last.y
-        for step, (keep, scale) in enumerate(self._chebyshev[1:], start=1):  # an odd count: the result lands in y
-            clear = step == self.coarsest_sweeps - 1 and (last_cycle or len(levels) > 1)
-            wp.launch(_chebyshev_step, dim=self.cells(last),
-                      inputs=[last, source, target, wp.float64(keep), wp.float64(scale), int(clear)], device=dev)
-            source, target = target, source
+        wp.launch(_coarsest_solve, dim=[self.cells(last), self._lanes], inputs=[self._solve, last],
+                  block_dim=self._lanes, device=dev)
         for fine, coarse in zip(reversed(levels[:-1]), reversed(levels[1:])):
-            wp.launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse, self.correction], device=dev)
+            wp.launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse, self.correction, int(coarse is last)],
+                      device=dev)
             clear = last_cycle or fine is not levels[0]
             wp.launch(_grid_postsmooth, dim=self.cells(fine), inputs=[fine, omega, int(clear)], device=dev)
 
