@@ -127,3 +127,45 @@ def test_two_weighted_grid_cycles_stay_positive_semi_definite_past_two():
     measured = (t >= 0.3) & (t <= 2.03)
     assert np.abs(error[measured]).max() < np.abs(1.0 - t[measured]).max()
     assert cycle_weights(1, 0.3, 2.5) == [1.0]
+
+
+def test_coarsest_solve_matrix_is_the_chebyshev_steps():
+    # Each grid cycle solves the coarsest grid with one matrix S, built once per step by running the Chebyshev
+    # steps on every unit residual (wisph.multigrid). S must equal coarsest_sweeps Chebyshev steps on D^-1 K
+    # from zero (Saad, algorithm 12.1) computed here in numpy from the stored stencil, and applying S to a
+    # residual must give S r. The stored coarsest matrix must be symmetric (a Galerkin product), which also
+    # checks the slot-major stencil layout. Tolerance 1e-10 relative: the same float64 operations summed in
+    # another order, over 16 steps.
+    from wisph.multigrid import _coarsest_solve, chebyshev_coefficients
+
+    run = Simulation(load_scene("hydrostatic_3d"), device="cpu")
+    run.advance()
+    multigrid = run.step.ppe.multigrid
+    level = multigrid.levels[-1]
+    dims = [level.dims[axis] for axis in range(3)]
+    assert [level.reach[axis] for axis in range(3)] == [1, 1, 1] and len(multigrid.levels) > 1
+    cells = multigrid.cells(level)
+    off = level.off.numpy().reshape(27, cells)
+    k = np.diag(level.diag.numpy())
+    coords = np.stack(np.unravel_index(np.arange(cells), dims), axis=1)
+    for s in range(27):
+        neighbour = coords + np.array([s // 9 - 1, (s // 3) % 3 - 1, s % 3 - 1])
+        inside = np.all((neighbour >= 0) & (neighbour < np.array(dims)), axis=1)
+        k[np.arange(cells)[inside], np.ravel_multi_index(neighbour[inside].T, dims)] += off[s, inside]
+        assert (off[s, ~inside] == 0.0).all()  # no coupling stored past the grid's edge
+    occupied = level.diag.numpy() > 0
+    assert 10 < occupied.sum() <= cells
+    assert np.abs(k - k.T).max() <= 1e-12 * np.abs(k).max()
+    inv = level.inv_diag.numpy()[:, None]
+    steps = chebyshev_coefficients(multigrid.coarsest_sweeps, 0.02)
+    identity = np.eye(cells)
+    x = d = steps[0][1] * inv * identity
+    for keep, scale in steps[1:]:
+        d = keep * d + scale * inv * (identity - k @ x)
+        x = x + d
+    solve = multigrid._solve.numpy().reshape(cells, cells)
+    assert np.abs(solve - x).max() <= 1e-10 * np.abs(x).max()
+    r = np.random.default_rng(0).standard_normal(cells) * occupied
+    level.r.assign(r)
+    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level], block_dim=1, device=run.device)
+    assert np.allclose(level.y.numpy(), x @ r, rtol=1e-10, atol=1e-10 * np.abs(x @ r).max())
