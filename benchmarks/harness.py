@@ -69,7 +69,8 @@ def iteration_bytes(simulation: Simulation) -> int:
     product (24), x, r, p, Ap, inv_diag read and x, r, z written (64), r and z for r.z and r.r (16), z, p read
     and p written (24). The multigrid cycle (wisph.multigrid) adds two more sweeps over the pairs (restriction
     residual and post-smoothing) with 96 bytes per row for its vectors, and for each of its grid cycles, on
-    every grid, two stencil sweeps (8 bytes per coefficient) and about ten float64 vector passes per cell.
+    every grid but the coarsest, two stencil sweeps (8 bytes per coefficient) and about ten float64 vector
+    passes per cell, and on the coarsest its solve matrix (8 bytes per cell pair).
     """
     nl = simulation.step.neighbours
     pairs = int(nl.count.numpy().sum())
@@ -77,9 +78,10 @@ def iteration_bytes(simulation: Simulation) -> int:
     multigrid = simulation.step.ppe.multigrid
     if multigrid is not None:
         total += 16 * pairs + 96 * nl.n
-        for level, stencil in zip(multigrid.levels, multigrid.stencils):
+        for level, stencil in zip(multigrid.levels[:-1], multigrid.stencils):
             cells = multigrid.cells(level)
             total += multigrid.cycles * (2 * 8 * cells * stencil + 80 * cells)
+        total += multigrid.cycles * 8 * multigrid.cells(multigrid.levels[-1]) ** 2
     return total
 
 

@@ -1,0 +1,224 @@
+"""Micro-benchmark: ways to apply the multigrid grids' 27-point stencil (K v), and the coarsest solve.
+
+The evidence for the layout and loop of ``wisph.multigrid._grid_apply_at`` (benchmarks/RESULTS.md, 2026-12-15):
+the same product on grids of the sizes of kleefsman_3d_fine's hierarchy (a water block in 40 % of the tank),
+written five ways, each timed per launch inside a captured CUDA graph of 50 launches (median of 7 replays):
+
+- cell-major coefficients ``[cell * 27 + s]``, a loop over the 27 with a branch on zero coefficients (before);
+- slot-major ``[s * cells + cell]``, the same loop;
+- slot-major, the 3 x 3 x 3 loop unrolled, without a branch, neighbour indices clamped into the grid (now);
+- slot-major, unrolled, with the branch;
+- one 32-lane block per cell, a lane per coefficient, summed by the block.
+
+and the coarsest grid's solve as a dense matrix (one thread, or one 32-lane block, per row). The kernels are
+the alternatives measured, not the library's; each is checked against the first.
+
+    python benchmarks/grid_stencil.py cuda:0
+"""
+import math
+import sys
+import time
+
+import numpy as np
+import warp as wp
+wp.config.log_level = wp.LOG_WARNING
+wp.set_module_options({"enable_backward": False})
+
+@wp.func
+def _coords(cell: int, dims: wp.vec3i) -> wp.vec3i:
+    return wp.vec3i(cell // (dims[1] * dims[2]), (cell // dims[2]) % dims[1], cell % dims[2])
+
+@wp.func
+def _flat(c: wp.vec3i, dims: wp.vec3i) -> int:
+    return (c[0] * dims[1] + c[1]) * dims[2] + c[2]
+
+@wp.func
+def _stencil_offset(s: int, reach: wp.vec3i) -> wp.vec3i:
+    wy = 2 * reach[1] + 1
+    wz = 2 * reach[2] + 1
+    return wp.vec3i(s // (wy * wz) - reach[0], (s // wz) % wy - reach[1], s % wz - reach[2])
+
+@wp.kernel
+def k_aos_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
+                 v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    cell = wp.tid()
+    if diag[cell] == wp.float64(0.0):
+        return
+    s = diag[cell] * v[cell]
+    c = _coords(cell, dims)
+    for k in range(27):
+        value = off[cell * 27 + k]
+        if value != wp.float64(0.0):
+            s += value * v[_flat(c + _stencil_offset(k, reach), dims)]
+    y[cell] = s
+
+@wp.kernel
+def k_soa_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
+                 v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    cell = wp.tid()
+    if diag[cell] == wp.float64(0.0):
+        return
+    cells = diag.shape[0]
+    s = diag[cell] * v[cell]
+    c = _coords(cell, dims)
+    n = (2 * reach[0] + 1) * (2 * reach[1] + 1) * (2 * reach[2] + 1)
+    for k in range(n):
+        value = off[k * cells + cell]
+        if value != wp.float64(0.0):
+            s += value * v[_flat(c + _stencil_offset(k, reach), dims)]
+    y[cell] = s
+
+@wp.kernel
+def k_soa_static(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
+                 v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    cell = wp.tid()
+    if diag[cell] == wp.float64(0.0):
+        return
+    cells = diag.shape[0]
+    s = diag[cell] * v[cell]
+    c = _coords(cell, dims)
+    hi = dims - wp.vec3i(1, 1, 1)
+    for dx in range(3):
+        ix = wp.clamp(c[0] + dx - 1, 0, hi[0]) * dims[1]
+        for dy in range(3):
+            iy = (ix + wp.clamp(c[1] + dy - 1, 0, hi[1])) * dims[2]
+            for dz in range(3):
+                k = (dx * 3 + dy) * 3 + dz
+                s += off[k * cells + cell] * v[iy + wp.clamp(c[2] + dz - 1, 0, hi[2])]
+    y[cell] = s
+
+@wp.kernel
+def k_soa_static_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
+                        v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    cell = wp.tid()
+    if diag[cell] == wp.float64(0.0):
+        return
+    cells = diag.shape[0]
+    s = diag[cell] * v[cell]
+    c = _coords(cell, dims)
+    for dx in range(3):
+        for dy in range(3):
+            for dz in range(3):
+                k = (dx * 3 + dy) * 3 + dz
+                value = off[k * cells + cell]
+                if value != wp.float64(0.0):
+                    s += value * v[_flat(c + wp.vec3i(dx - 1, dy - 1, dz - 1), dims)]
+    y[cell] = s
+
+@wp.kernel
+def k_warp_per_cell(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
+                    v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    cell, lane = wp.tid()
+    cells = diag.shape[0]
+    d = diag[cell]
+    term = wp.float64(0.0)
+    if d != wp.float64(0.0):
+        if lane < 27:
+            value = off[lane * cells + cell]
+            if value != wp.float64(0.0):
+                c = _coords(cell, dims)
+                term = value * v[_flat(c + wp.vec3i(lane / 9 - 1, (lane / 3) % 3 - 1, lane % 3 - 1), dims)]
+        elif lane == 27:
+            term = d * v[cell]
+    total = wp.tile_sum(wp.tile(term))
+    if lane == 0 and d != wp.float64(0.0):
+        y[cell] = total[0]
+
+@wp.kernel
+def k_dense_thread(z: wp.array2d(dtype=wp.float64), r: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    row = wp.tid()
+    s = wp.float64(0.0)
+    for j in range(r.shape[0]):
+        s += z[row, j] * r[j]
+    y[row] = s
+
+@wp.kernel
+def k_dense_warp(z: wp.array2d(dtype=wp.float64), r: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    row, lane = wp.tid()
+    s = wp.float64(0.0)
+    for j in range(lane, r.shape[0], 32):
+        s += z[row, j] * r[j]
+    total = wp.tile_sum(wp.tile(s))
+    if lane == 0:
+        y[row] = total[0]
+
+
+def make_level(dims, fraction, device, aos):
+    rng = np.random.default_rng(1)
+    cells = int(np.prod(dims))
+    c = np.stack(np.unravel_index(np.arange(cells), dims), axis=1)
+    active = (c[:, 0] < fraction * dims[0]) & (c[:, 2] < 0.6 * dims[2])
+    diag = np.where(active, 30.0, 0.0)
+    off = np.zeros((27, cells))
+    for k in range(27):
+        dk = np.array([k // 9 - 1, (k // 3) % 3 - 1, k % 3 - 1])
+        nb = c + dk
+        inside = np.all((nb >= 0) & (nb < np.array(dims)), axis=1)
+        nbflat = np.ravel_multi_index(np.clip(nb, 0, np.array(dims) - 1).T, dims)
+        ok = active & inside & active[nbflat] & np.any(dk != 0)
+        off[k] = np.where(ok, -rng.uniform(0.5, 1.5, cells), 0.0)
+    arr = off.T.ravel() if aos else off.ravel()
+    f = lambda a: wp.array(np.ascontiguousarray(a), dtype=wp.float64, device=device)
+    return f(diag), f(arr), f(rng.standard_normal(cells)), f(np.zeros(cells)), int(active.sum())
+
+
+def timed_graph(device, launch, repeat=50):
+    """Microseconds per launch in a captured graph of ``repeat``; on the CPU (no graphs) the launch only runs."""
+    launch()
+    if not device.is_cuda:
+        return 0.0
+    wp.synchronize_device(device)
+    with wp.ScopedCapture(device=device) as capture:
+        for _ in range(repeat):
+            launch()
+    times = []
+    for _ in range(7):
+        wp.synchronize_device(device)
+        t = time.perf_counter()
+        wp.capture_launch(capture.graph)
+        wp.synchronize_device(device)
+        times.append(time.perf_counter() - t)
+    return 1e6 * float(np.median(times)) / repeat
+
+
+def main():
+    device = wp.get_device(sys.argv[1] if len(sys.argv) > 1 else "cuda:0")
+    dims = [int(x) for x in (sys.argv[2].split(",") if len(sys.argv) > 2 else (162, 55, 54))]
+    grids = []
+    while True:
+        grids.append(tuple(dims))
+        if math.prod(dims) <= 200:
+            break
+        dims = [(d + 1) // 2 for d in dims]
+    print(f"{device.name}, warp {wp.__version__}; us per launch in a captured graph of 50")
+    print("| cells | active | aos+branch (now) | soa+branch | soa static branchless | soa static branch | warp per cell |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    reach = wp.vec3i(1, 1, 1)
+    for g in grids:
+        row = []
+        for kernel, aos, tiled in [(k_aos_branch, True, False), (k_soa_branch, False, False), (k_soa_static, False, False),
+                                   (k_soa_static_branch, False, False), (k_warp_per_cell, False, True)]:
+            diag, off, v, y, active = make_level(g, 0.4, device, aos)
+            cells = diag.shape[0]
+            if tiled:
+                f = lambda: wp.launch(kernel, dim=[cells, 32], inputs=[wp.vec3i(*g), reach, diag, off, v, y], block_dim=32, device=device)
+            else:
+                f = lambda: wp.launch(kernel, dim=cells, inputs=[wp.vec3i(*g), reach, diag, off, v, y], device=device)
+            row.append(timed_graph(device, f))
+            if kernel is k_aos_branch:
+                reference = y.numpy().copy()
+            elif device.is_cuda or not tiled:
+                assert np.allclose(y.numpy(), reference, rtol=1e-12, atol=1e-12), kernel.key
+        print(f"| {math.prod(g)} | {active} | " + " | ".join(f"{t:.2f}" for t in row) + " |")
+    n = math.prod(grids[-1])
+    z = wp.array(np.random.default_rng(2).standard_normal((n, n)), dtype=wp.float64, device=device)
+    r = wp.array(np.ones(n), dtype=wp.float64, device=device)
+    y = wp.zeros(n, dtype=wp.float64, device=device)
+    a = timed_graph(device, lambda: wp.launch(k_dense_thread, dim=n, inputs=[z, r, y], device=device))
+    b = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[n, 32], inputs=[z, r, y], block_dim=32, device=device))
+    e = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[1, 32], inputs=[z, r, y], block_dim=32, device=device))
+    print(f"dense {n} x {n} apply: thread per row {a:.2f} us, warp per row {b:.2f} us; empty-ish launch {e:.2f} us")
+
+
+if __name__ == "__main__":
+    main()

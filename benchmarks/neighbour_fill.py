@@ -1,0 +1,203 @@
+"""Micro-benchmark: the neighbour-list fill and one sweep over the list, for kleefsman_3d_fine on the GPU.
+
+The evidence behind benchmarks/RESULTS.md (2026-12-15) for what the list costs, and what did not help:
+
+1. at the initial state: the hash-grid build; ``wisph.neighbours._fill_list`` as it is; the same with the
+   largest-count atomic only on overflow, or once per block of 256 (a tile maximum); the query counting
+   neighbours only (no stores). Milliseconds per launch, median of 20.
+2. a sweep sum_j a_ij v_j over the list (as ``wisph.ppe.row_product``) with a float64 vector, a float32
+   vector, and the loop unrolled by 8, against its floor (8 bytes per pair, 24 per row, at 2.9 TB/s).
+3. with ``--at T``: the scene advanced to T seconds, then ms per step and fill time against how often the
+   particle arrays are reordered by cell (``reorder_every``), median of 40 steps each.
+
+The kernels are the variants measured, not the library's.
+
+    python benchmarks/neighbour_fill.py --at 0.5
+"""
+import argparse
+import time
+
+import numpy as np
+import warp as wp
+wp.config.log_level = wp.LOG_WARNING
+wp.set_module_options({"enable_backward": False})
+from harness import scene_case
+from wisph.kernels import KernelParams, kernel_w, kernel_dwdr_over_r
+
+BLOCK = 256
+
+@wp.kernel
+def fill_no_atomic(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
+                   count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+                   dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    n = x.shape[0]
+    xi = x[i]
+    c = int(0)
+    for j in wp.hash_grid_query(grid, xi, k.radius):
+        if j != i:
+            r = wp.length(xi - x[j])
+            if r < k.radius:
+                if c < capacity:
+                    slot = c * n + i
+                    index[slot] = j
+                    w[slot] = kernel_w(r, k)
+                    dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
+                c += 1
+    count[i] = wp.min(c, capacity)
+    if c > capacity:
+        wp.atomic_max(max_count, 0, c)
+
+@wp.kernel
+def fill_block_max(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
+                   count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+                   dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    block, lane = wp.tid()
+    i = block * BLOCK + lane
+    n = x.shape[0]
+    c = int(0)
+    if i < n:
+        xi = x[i]
+        for j in wp.hash_grid_query(grid, xi, k.radius):
+            if j != i:
+                r = wp.length(xi - x[j])
+                if r < k.radius:
+                    if c < capacity:
+                        slot = c * n + i
+                        index[slot] = j
+                        w[slot] = kernel_w(r, k)
+                        dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
+                    c += 1
+        count[i] = wp.min(c, capacity)
+    most = wp.tile_max(wp.tile(c))
+    if lane == 0:
+        wp.atomic_max(max_count, 0, most[0])
+
+@wp.kernel
+def count_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
+               count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+               dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    xi = x[i]
+    c = int(0)
+    for j in wp.hash_grid_query(grid, xi, k.radius):
+        if j != i:
+            if wp.length(xi - x[j]) < k.radius:
+                c += 1
+    count[i] = c
+
+@wp.kernel
+def sweep64(count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), a: wp.array(dtype=wp.float32),
+            v: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    n = count.shape[0]
+    s = v[i]
+    for k in range(count[i]):
+        slot = k * n + i
+        s -= wp.float64(a[slot]) * v[index[slot]]
+    out[i] = s
+
+@wp.kernel
+def sweep32(count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), a: wp.array(dtype=wp.float32),
+            v: wp.array(dtype=wp.float32), out: wp.array(dtype=wp.float32)):
+    i = wp.tid()
+    n = count.shape[0]
+    s = v[i]
+    for k in range(count[i]):
+        slot = k * n + i
+        s -= a[slot] * v[index[slot]]
+    out[i] = s
+
+@wp.kernel
+def sweep64_fixed(count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), a: wp.array(dtype=wp.float32),
+                  v: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    n = count.shape[0]
+    s = v[i]
+    m = count[i]
+    for k0 in range(0, 64, 8):
+        if k0 < m:
+            for q in range(8):
+                k = k0 + q
+                if k < m:
+                    slot = k * n + i
+                    s -= wp.float64(a[slot]) * v[index[slot]]
+    out[i] = s
+
+def timed(device, f, repeat=20):
+    """Median ms of ``repeat`` calls of ``f``, after one to warm up."""
+    f()
+    wp.synchronize_device(device)
+    t = []
+    for _ in range(repeat):
+        wp.synchronize_device(device)
+        start = time.perf_counter()
+        f()
+        wp.synchronize_device(device)
+        t.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(t))
+
+def reorder_table(sim, at: float) -> None:
+    """Wall ms per step and fill ms against ``reorder_every``, from simulated time ``at``."""
+    while sim.time < at - 0.5 * sim.dt:
+        sim.advance()
+    nl = sim.step.neighbours
+    for every in (20, 10, 5, 2, 1, 20):
+        sim.step.reorder_every = every
+        for _ in range(every + 2):
+            sim.advance()
+        times, fills = [], []
+        for _ in range(40):
+            wp.synchronize_device(sim.device)
+            start = time.perf_counter()
+            sim.advance()
+            wp.synchronize_device(sim.device)
+            times.append(1e3 * (time.perf_counter() - start))
+            fills.append(timed(sim.device, lambda: nl._fill(sim.particles.x), repeat=1))
+        print(f"t = {sim.time:.3f} s, reorder every {every:2d} steps: {np.median(times):.2f} ms/step, "
+              f"fill {np.median(fills):.3f} ms", flush=True)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default="cuda:0")
+    parser.add_argument("--case", default="kleefsman_3d_fine")
+    parser.add_argument("--at", type=float, default=0.0, help="also the reorder table from this time (s)")
+    args = parser.parse_args()
+    device = wp.get_device(args.device)
+    sim = scene_case(args.case)[1](device)
+    nl = sim.step.neighbours
+    x = sim.particles.x
+    nl.grid.build(x, nl.kernel.radius)
+    fill_inputs = lambda: [nl.grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl.w, nl.dwdr_over_r, nl._max_count]
+    print(f"{device.name}: {nl.n} particles, capacity {nl.capacity}, hash grid {nl.grid_dims}")
+    t_grid = timed(device, lambda: nl.grid.build(x, nl.kernel.radius))
+    t_now = timed(device, lambda: nl._fill(x))
+    nl.build(x)
+    ref = nl.index.numpy().copy()
+    t_none = timed(device, lambda: wp.launch(fill_no_atomic, dim=nl.n, inputs=fill_inputs(), device=device))
+    assert (nl.index.numpy() == ref).all()
+    blocks = (nl.n + BLOCK - 1) // BLOCK
+    t_block = timed(device, lambda: wp.launch(fill_block_max, dim=[blocks, BLOCK], inputs=fill_inputs(), block_dim=BLOCK, device=device))
+    assert (nl.index.numpy() == ref).all()
+    t_count = timed(device, lambda: wp.launch(count_only, dim=nl.n, inputs=fill_inputs(), device=device))
+    a = wp.array(np.random.default_rng(0).uniform(0, 1, nl.index.shape[0]).astype(np.float32), device=device)
+    v64 = wp.array(np.random.default_rng(1).uniform(0, 1, nl.n), dtype=wp.float64, device=device)
+    v32 = wp.array(v64.numpy().astype(np.float32), device=device)
+    o64, o32 = wp.zeros_like(v64), wp.zeros_like(v32)
+    s64 = timed(device, lambda: wp.launch(sweep64, dim=nl.n, inputs=[nl.count, nl.index, a, v64, o64], device=device))
+    s32 = timed(device, lambda: wp.launch(sweep32, dim=nl.n, inputs=[nl.count, nl.index, a, v32, o32], device=device))
+    ref = o64.numpy().copy()
+    s64f = timed(device, lambda: wp.launch(sweep64_fixed, dim=nl.n, inputs=[nl.count, nl.index, a, v64, o64], device=device))
+    assert np.allclose(o64.numpy(), ref)
+    pairs = int(nl.count.numpy().sum())
+    print(f"sweep over the list: float64 vector {1e3*s64:.1f} us, float32 vector {1e3*s32:.1f} us, float64 unrolled by 8 {1e3*s64f:.1f} us; "
+          f"floor (8 B per pair + 24 B per row) {1e6 * (8 * pairs + 24 * nl.n) / 2.9e12:.1f} us")
+    print(f"hash grid build {t_grid:.3f} ms; fill now {t_now:.3f}; one atomic only on overflow {t_none:.3f}; "
+          f"block max {t_block:.3f}; query and count only {t_count:.3f}")
+    if args.at > 0.0:
+        reorder_table(sim, args.at)
+
+
+if __name__ == "__main__":
+    main()
