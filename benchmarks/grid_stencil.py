@@ -24,19 +24,8 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
 
-@wp.func
-def _coords(cell: int, dims: wp.vec3i) -> wp.vec3i:
-    return wp.vec3i(cell // (dims[1] * dims[2]), (cell // dims[2]) % dims[1], cell % dims[2])
+from wisph.multigrid import _coords, _flat, _stencil_offset  # noqa: E402
 
-@wp.func
-def _flat(c: wp.vec3i, dims: wp.vec3i) -> int:
-    return (c[0] * dims[1] + c[1]) * dims[2] + c[2]
-
-@wp.func
-def _stencil_offset(s: int, reach: wp.vec3i) -> wp.vec3i:
-    wy = 2 * reach[1] + 1
-    wz = 2 * reach[2] + 1
-    return wp.vec3i(s // (wy * wz) - reach[0], (s // wz) % wy - reach[1], s % wz - reach[2])
 
 @wp.kernel
 def k_aos_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
@@ -51,6 +40,7 @@ def k_aos_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float6
         if value != wp.float64(0.0):
             s += value * v[_flat(c + _stencil_offset(k, reach), dims)]
     y[cell] = s
+
 
 @wp.kernel
 def k_soa_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
@@ -67,6 +57,7 @@ def k_soa_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float6
         if value != wp.float64(0.0):
             s += value * v[_flat(c + _stencil_offset(k, reach), dims)]
     y[cell] = s
+
 
 @wp.kernel
 def k_soa_static(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
@@ -87,6 +78,7 @@ def k_soa_static(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float6
                 s += off[k * cells + cell] * v[iy + wp.clamp(c[2] + dz - 1, 0, hi[2])]
     y[cell] = s
 
+
 @wp.kernel
 def k_soa_static_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
                         v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
@@ -104,6 +96,7 @@ def k_soa_static_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp
                 if value != wp.float64(0.0):
                     s += value * v[_flat(c + wp.vec3i(dx - 1, dy - 1, dz - 1), dims)]
     y[cell] = s
+
 
 @wp.kernel
 def k_warp_per_cell(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
@@ -124,6 +117,7 @@ def k_warp_per_cell(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.flo
     if lane == 0 and d != wp.float64(0.0):
         y[cell] = total[0]
 
+
 @wp.kernel
 def k_dense_thread(z: wp.array2d(dtype=wp.float64), r: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
     row = wp.tid()
@@ -131,6 +125,7 @@ def k_dense_thread(z: wp.array2d(dtype=wp.float64), r: wp.array(dtype=wp.float64
     for j in range(r.shape[0]):
         s += z[row, j] * r[j]
     y[row] = s
+
 
 @wp.kernel
 def k_dense_warp(z: wp.array2d(dtype=wp.float64), r: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):

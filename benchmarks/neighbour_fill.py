@@ -21,8 +21,10 @@ import numpy as np
 import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
-from harness import scene_case
-from wisph.kernels import KernelParams, kernel_w, kernel_dwdr_over_r
+from harness import scene_case, timed
+from wisph.kernels import KernelParams
+from wisph.neighbours import Pairs, _fill_row
+from wisph.ppe import row_product
 
 BLOCK = 256
 
@@ -30,53 +32,35 @@ BLOCK = 256
 def fill_no_atomic(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
                    count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
                    dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    """The library's fill, with the largest-count atomic only when a particle overflows its slots."""
     i = wp.tid()
-    n = x.shape[0]
-    xi = x[i]
-    c = int(0)
-    for j in wp.hash_grid_query(grid, xi, k.radius):
-        if j != i:
-            r = wp.length(xi - x[j])
-            if r < k.radius:
-                if c < capacity:
-                    slot = c * n + i
-                    index[slot] = j
-                    w[slot] = kernel_w(r, k)
-                    dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
-                c += 1
+    c = _fill_row(grid, x, k, capacity, i, index, w, dwdr_over_r)
     count[i] = wp.min(c, capacity)
     if c > capacity:
         wp.atomic_max(max_count, 0, c)
+
 
 @wp.kernel
 def fill_block_max(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
                    count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
                    dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    """The library's fill, with one atomic per block of BLOCK particles (their largest count, a tile maximum)."""
     block, lane = wp.tid()
     i = block * BLOCK + lane
-    n = x.shape[0]
     c = int(0)
-    if i < n:
-        xi = x[i]
-        for j in wp.hash_grid_query(grid, xi, k.radius):
-            if j != i:
-                r = wp.length(xi - x[j])
-                if r < k.radius:
-                    if c < capacity:
-                        slot = c * n + i
-                        index[slot] = j
-                        w[slot] = kernel_w(r, k)
-                        dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
-                    c += 1
+    if i < x.shape[0]:
+        c = _fill_row(grid, x, k, capacity, i, index, w, dwdr_over_r)
         count[i] = wp.min(c, capacity)
     most = wp.tile_max(wp.tile(c))
     if lane == 0:
         wp.atomic_max(max_count, 0, most[0])
 
+
 @wp.kernel
 def count_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
                count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
                dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    """The query alone: neighbours counted, nothing stored."""
     i = wp.tid()
     xi = x[i]
     c = int(0)
@@ -86,16 +70,14 @@ def count_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, cap
                 c += 1
     count[i] = c
 
+
 @wp.kernel
-def sweep64(count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), a: wp.array(dtype=wp.float32),
+def sweep64(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
             v: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+    """The library's sweep (wisph.ppe.row_product)."""
     i = wp.tid()
-    n = count.shape[0]
-    s = v[i]
-    for k in range(count[i]):
-        slot = k * n + i
-        s -= wp.float64(a[slot]) * v[index[slot]]
-    out[i] = s
+    out[i] = row_product(pairs, i, a, diag, v)
+
 
 @wp.kernel
 def sweep32(count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), a: wp.array(dtype=wp.float32),
@@ -124,18 +106,11 @@ def sweep64_fixed(count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int3
                     s -= wp.float64(a[slot]) * v[index[slot]]
     out[i] = s
 
-def timed(device, f, repeat=20):
-    """Median ms of ``repeat`` calls of ``f``, after one to warm up."""
+def warm_timed(device, f, repeat=20):
+    """Median ms of ``repeat`` calls of ``f`` (harness.timed), after one call to compile and warm up."""
     f()
-    wp.synchronize_device(device)
-    t = []
-    for _ in range(repeat):
-        wp.synchronize_device(device)
-        start = time.perf_counter()
-        f()
-        wp.synchronize_device(device)
-        t.append(time.perf_counter() - start)
-    return 1e3 * float(np.median(t))
+    return timed(device, f, repeat)
+
 
 def reorder_table(sim, at: float) -> None:
     """Wall ms per step and fill ms against ``reorder_every``, from simulated time ``at``."""
@@ -153,7 +128,7 @@ def reorder_table(sim, at: float) -> None:
             sim.advance()
             wp.synchronize_device(sim.device)
             times.append(1e3 * (time.perf_counter() - start))
-            fills.append(timed(sim.device, lambda: nl._fill(sim.particles.x), repeat=1))
+            fills.append(warm_timed(sim.device, lambda: nl._fill(sim.particles.x), repeat=1))
         print(f"t = {sim.time:.3f} s, reorder every {every:2d} steps: {np.median(times):.2f} ms/step, "
               f"fill {np.median(fills):.3f} ms", flush=True)
 
@@ -171,24 +146,25 @@ def main():
     nl.grid.build(x, nl.kernel.radius)
     fill_inputs = lambda: [nl.grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl.w, nl.dwdr_over_r, nl._max_count]
     print(f"{device.name}: {nl.n} particles, capacity {nl.capacity}, hash grid {nl.grid_dims}")
-    t_grid = timed(device, lambda: nl.grid.build(x, nl.kernel.radius))
-    t_now = timed(device, lambda: nl._fill(x))
+    t_grid = warm_timed(device, lambda: nl.grid.build(x, nl.kernel.radius))
+    t_now = warm_timed(device, lambda: nl._fill(x))
     nl.build(x)
     ref = nl.index.numpy().copy()
-    t_none = timed(device, lambda: wp.launch(fill_no_atomic, dim=nl.n, inputs=fill_inputs(), device=device))
+    t_none = warm_timed(device, lambda: wp.launch(fill_no_atomic, dim=nl.n, inputs=fill_inputs(), device=device))
     assert (nl.index.numpy() == ref).all()
     blocks = (nl.n + BLOCK - 1) // BLOCK
-    t_block = timed(device, lambda: wp.launch(fill_block_max, dim=[blocks, BLOCK], inputs=fill_inputs(), block_dim=BLOCK, device=device))
+    t_block = warm_timed(device, lambda: wp.launch(fill_block_max, dim=[blocks, BLOCK], inputs=fill_inputs(), block_dim=BLOCK, device=device))
     assert (nl.index.numpy() == ref).all()
-    t_count = timed(device, lambda: wp.launch(count_only, dim=nl.n, inputs=fill_inputs(), device=device))
+    t_count = warm_timed(device, lambda: wp.launch(count_only, dim=nl.n, inputs=fill_inputs(), device=device))
     a = wp.array(np.random.default_rng(0).uniform(0, 1, nl.index.shape[0]).astype(np.float32), device=device)
     v64 = wp.array(np.random.default_rng(1).uniform(0, 1, nl.n), dtype=wp.float64, device=device)
     v32 = wp.array(v64.numpy().astype(np.float32), device=device)
     o64, o32 = wp.zeros_like(v64), wp.zeros_like(v32)
-    s64 = timed(device, lambda: wp.launch(sweep64, dim=nl.n, inputs=[nl.count, nl.index, a, v64, o64], device=device))
-    s32 = timed(device, lambda: wp.launch(sweep32, dim=nl.n, inputs=[nl.count, nl.index, a, v32, o32], device=device))
+    ones = wp.ones(nl.n, dtype=wp.float64, device=device)
+    s64 = warm_timed(device, lambda: wp.launch(sweep64, dim=nl.n, inputs=[nl.pairs, a, ones, v64, o64], device=device))
+    s32 = warm_timed(device, lambda: wp.launch(sweep32, dim=nl.n, inputs=[nl.count, nl.index, a, v32, o32], device=device))
     ref = o64.numpy().copy()
-    s64f = timed(device, lambda: wp.launch(sweep64_fixed, dim=nl.n, inputs=[nl.count, nl.index, a, v64, o64], device=device))
+    s64f = warm_timed(device, lambda: wp.launch(sweep64_fixed, dim=nl.n, inputs=[nl.count, nl.index, a, v64, o64], device=device))
     assert np.allclose(o64.numpy(), ref)
     pairs = int(nl.count.numpy().sum())
     print(f"sweep over the list: float64 vector {1e3*s64:.1f} us, float32 vector {1e3*s32:.1f} us, float64 unrolled by 8 {1e3*s64f:.1f} us; "

@@ -32,19 +32,11 @@ class Pairs:
     dwdr_over_r: wp.array(dtype=wp.float32)
 
 
-@wp.kernel
-def _fill_list(
-    grid: wp.uint64,
-    x: wp.array(dtype=wp.vec3),
-    k: KernelParams,
-    capacity: int,
-    count: wp.array(dtype=wp.int32),
-    index: wp.array(dtype=wp.int32),
-    w: wp.array(dtype=wp.float32),
-    dwdr_over_r: wp.array(dtype=wp.float32),
-    max_count: wp.array(dtype=wp.int32),
-):
-    i = wp.tid()
+@wp.func
+def _fill_row(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int, i: int,
+              index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+              dwdr_over_r: wp.array(dtype=wp.float32)) -> int:
+    """Particle i's neighbours into its first ``capacity`` slots; returns how many it has (all of them)."""
     n = x.shape[0]
     xi = x[i]
     c = int(0)
@@ -58,6 +50,23 @@ def _fill_list(
                     w[slot] = kernel_w(r, k)
                     dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
                 c += 1
+    return c
+
+
+@wp.kernel
+def _fill_list(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    k: KernelParams,
+    capacity: int,
+    count: wp.array(dtype=wp.int32),
+    index: wp.array(dtype=wp.int32),
+    w: wp.array(dtype=wp.float32),
+    dwdr_over_r: wp.array(dtype=wp.float32),
+    max_count: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    c = _fill_row(grid, x, k, capacity, i, index, w, dwdr_over_r)
     count[i] = wp.min(c, capacity)
     wp.atomic_max(max_count, 0, c)
 
