@@ -17,8 +17,7 @@ Hierarchy (rebuilt every step, after the PPE is assembled):
 Every coarse matrix is the Galerkin product K_{l+1} = P^T K_l P with piecewise-constant P (a sum of the
 entries over pairs of aggregates), stored densely on its grid as a stencil of (2R + 1)^3 coefficients per cell
 (slot-major, ``[s * cells + cell]``, so that neighbouring threads read neighbouring addresses), where
-R = ceil(cutoff / (aggregate d0)) on level 1 and 1 above it; a reach of 1 is kept on every axis, in 2D too,
-for the unrolled 27-point stencil (the coefficients off the plane are zero). The products of an M-matrix stay M-matrices
+R = ceil(cutoff / (aggregate d0)) on level 1 and 1 above it (0 across the plane in 2D). The products of an M-matrix stay M-matrices
 (diagonally dominant, non-positive couplings), so damped Jacobi is a valid smoother on every level.
 
 The preconditioner z = M r is one symmetric two-level cycle over the particles: damped-Jacobi pre-smoothing
@@ -84,7 +83,7 @@ class Level:
     """One coarse grid: cell counts, stencil reach, and the matrix and vectors of its cells."""
 
     dims: wp.vec3i
-    reach: wp.vec3i  # stencil half-width per axis: (1, 1, 1) on every grid but a first one finer than the cutoff
+    reach: wp.vec3i  # stencil half-width per axis (0 on z in 2D): 1 on every grid but a first one finer than the cutoff
     diag: wp.array(dtype=wp.float64)
     inv_diag: wp.array(dtype=wp.float64)
     off: wp.array(dtype=wp.float64)  # [s * cells + cell]: K between the cell and cell + offset(s)
@@ -128,9 +127,9 @@ def _grid_apply_at(level: Level, cell: int, v: wp.array(dtype=wp.float64), colum
     c = _coords(cell, level.dims)
     s = level.diag[cell] * v[cell * columns + column]
     if level.reach[0] == 1 and level.reach[1] == 1 and level.reach[2] == 1:
-        # The 3 x 3 x 3 stencil unrolled, without a branch, so that its 27 loads are independent: a neighbour
-        # past the grid's edge has coefficient 0 and its index is clamped into the grid (in 2D the 18
-        # coefficients off the plane are 0). Twice as fast as the loop below on the H100 (benchmarks/RESULTS.md).
+        # In 3D, the 3 x 3 x 3 stencil unrolled, without a branch, so that its 27 loads are independent: a
+        # neighbour past the grid's edge has coefficient 0 and its index is clamped into the grid. Twice as fast
+        # as the loop below on the H100 (benchmarks/RESULTS.md); 2D grids (9 coefficients) take the loop.
         hi = level.dims - wp.vec3i(1, 1, 1)
         for dx in range(3):
             ix = wp.clamp(c[0] + dx - 1, 0, hi[0]) * level.dims[1]
@@ -334,11 +333,13 @@ def _chebyshev_step(level: Level, d: wp.array(dtype=wp.float64), source: wp.arra
     cell, j = wp.tid()
     cells = level.diag.shape[0]
     k = cell * cells + j
-    step = keep * d[k]
     inv = level.inv_diag[cell]
-    if inv != wp.float64(0.0):
-        e = wp.where(cell == j, wp.float64(1.0), wp.float64(0.0))
-        step += scale * inv * (e - _grid_apply_at(level, cell, source, cells, j))
+    if inv == wp.float64(0.0) or level.inv_diag[j] == wp.float64(0.0):  # an empty cell's row and column are 0
+        d[k] = wp.float64(0.0)
+        target[k] = wp.float64(0.0)
+        return
+    e = wp.where(cell == j, wp.float64(1.0), wp.float64(0.0))
+    step = keep * d[k] + scale * inv * (e - _grid_apply_at(level, cell, source, cells, j))
     d[k] = step
     target[k] = source[k] + step
 
@@ -430,8 +431,7 @@ class Multigrid:
         self.levels: list[Level] = []
         self.stencils: list[int] = []
         while True:
-            # a reach of 1 is kept on every axis, in 2D too, for the unrolled stencil of _grid_apply_at
-            reaches = [reach if reach == 1 or dims[axis] > 1 else 0 for axis in range(3)]
+            reaches = [reach if dims[axis] > 1 else 0 for axis in range(3)]
             self.levels.append(self._level(dims, reaches))
             if math.prod(dims) <= coarsest or max(dims) == 1:
                 break
