@@ -4,17 +4,32 @@ alpha is chosen as the paper does, by running the pre-analysis over a range of a
 :func:`wisph.studies.choose_alpha`. Gates (the issue's): the bottom pressure, averaged over the last 30 % of
 the run, within 2 % of rho g H = 4905 Pa, and the fluid volume (sum m/rho over fluid) drifting by under 1 %.
 The divergence-free scheme's drift is measured on the same scene and must be larger (the paper's finding).
+
+The same 1 s runs also give the formulations side by side (the paper's ordering), so the six cases run once,
+in two local processes, for both tests (one xdist group, so that they share one worker and one fixture).
 """
 
+import pytest
+
 from wisph.scenes import load_scene
-from wisph.simulation import Simulation
-from wisph.studies import calibrate_alpha, evidence_table
+from wisph.studies import calibration_row, choose_alpha, compare, comparison_table, evidence_table
+
+ALPHAS = (0.005, 0.01, 0.02, 0.04)
+pytestmark = pytest.mark.xdist_group("hydrostatic_2d_1s")
 
 
-def test_hydrostatic_2d_stabilized_against_divergence_free():
-    scene = load_scene("hydrostatic_2d")
-    chosen, rows = calibrate_alpha(scene, alphas=(0.005, 0.01, 0.02, 0.04), device="cpu", end_time=1.0)
-    divergence_free = Simulation(scene, strategy="divergence_free", device="cpu").run(end_time=1.0)
+@pytest.fixture(scope="module")
+def formulations():
+    """Results of the 1 s runs by strategy spec: divergence_free, density_invariant and stabilized per alpha."""
+    specs = ["divergence_free", "density_invariant"] + [f"stabilized:alpha={alpha}" for alpha in ALPHAS]
+    results = compare(load_scene("hydrostatic_2d"), specs, device="cpu", end_time=1.0, workers=2)
+    return dict(zip(specs, results))
+
+
+def test_hydrostatic_2d_stabilized_against_divergence_free(formulations):
+    rows = [calibration_row(formulations[f"stabilized:alpha={alpha}"], alpha) for alpha in ALPHAS]
+    chosen = choose_alpha(rows)
+    divergence_free = formulations["divergence_free"]
     print("\n" + evidence_table(rows, chosen))
     print(f"chosen alpha = {chosen.alpha}: bottom pressure {100 * chosen.pressure_error:+.2f} %, "
           f"volume drift {100 * chosen.volume_drift:+.3f} %")
@@ -23,3 +38,15 @@ def test_hydrostatic_2d_stabilized_against_divergence_free():
     assert abs(chosen.pressure_error) < 0.02
     assert abs(chosen.volume_drift) < 0.01
     assert abs(divergence_free["volume_drift"]) > abs(chosen.volume_drift)
+
+
+def test_compare_reproduces_the_papers_ordering(formulations):
+    # The paper's findings: divergence_free loses more volume than stabilized; density_invariant has noisier
+    # pressure than stabilized. Noise metric: wisph.studies.pressure_noise (std about a 5-sample moving
+    # average over |mean|) of the bottom sensor.
+    results = [formulations[spec] for spec in ("divergence_free", "density_invariant", "stabilized:alpha=0.005")]
+    print("\n" + comparison_table(results))
+    by_name = {r["strategy"].split(":")[0]: r for r in results}
+    assert abs(by_name["divergence_free"]["volume_drift"]) > abs(by_name["stabilized"]["volume_drift"])
+    assert by_name["density_invariant"]["pressure_noise"] > 2 * by_name["stabilized"]["pressure_noise"]
+    assert all(r["blow_up"] is None for r in results)

@@ -1,6 +1,6 @@
-"""Studies: formulations side by side on the hydrostatic tank, the alpha calibration command, the resolution
-study, and reproducibility of sweeps (serial and in local processes). Stability maps: test_stability.py; sweeps
-on a Dask cluster: test_dask.py."""
+"""Studies: the alpha calibration command, the resolution study, and reproducibility of sweeps (serial and in
+local processes). Formulations side by side on the hydrostatic tank: test_hydrostatic.py; stability maps:
+test_stability.py; sweeps on a Dask cluster: test_dask.py."""
 
 import json
 
@@ -8,21 +8,7 @@ import pytest
 
 from wisph.cli import main
 from wisph.scenes import load_scene
-from wisph.studies import choose_spacing, compare, comparison_table, observed_order, pressure_noise
-
-
-def test_compare_reproduces_the_papers_ordering(tmp_path):
-    # 2D hydrostatic tank, d0 = 0.02 m, dt = 1 ms, 1 s. The paper's findings: divergence_free loses more
-    # volume than stabilized; density_invariant has noisier pressure than stabilized. Noise metric:
-    # wisph.studies.pressure_noise (std about a 5-sample moving average over |mean|) of the bottom sensor.
-    scene = load_scene("hydrostatic_2d")
-    results = compare(scene, ["divergence_free", "density_invariant", "stabilized:alpha=0.005"], device="cpu",
-                      end_time=1.0, workers=2)
-    print("\n" + comparison_table(results))
-    by_name = {r["strategy"].split(":")[0]: r for r in results}
-    assert abs(by_name["divergence_free"]["volume_drift"]) > abs(by_name["stabilized"]["volume_drift"])
-    assert by_name["density_invariant"]["pressure_noise"] > 2 * by_name["stabilized"]["pressure_noise"]
-    assert all(r["blow_up"] is None for r in results)
+from wisph.studies import choose_spacing, compare, observed_order, pressure_noise
 
 
 def test_same_sweep_twice_gives_the_same_table():
