@@ -139,10 +139,14 @@ def _grid_apply_at(level: Level, cell: int, v: wp.array(dtype=wp.float64), colum
                     neighbour = iy + wp.clamp(c[2] + dz - 1, 0, hi[2])
                     s += level.off[((dx * 3 + dy) * 3 + dz) * cells + cell] * v[neighbour * columns + column]
     else:
-        for k in range(_stencil_size(level.reach)):
-            value = level.off[k * cells + cell]
-            if value != wp.float64(0.0):
-                s += value * v[_flat(c + _stencil_offset(k, level.reach), level.dims) * columns + column]
+        k = int(0)  # the slot of offset (dx, dy, dz), as _stencil_index numbers them
+        for dx in range(-level.reach[0], level.reach[0] + 1):
+            for dy in range(-level.reach[1], level.reach[1] + 1):
+                for dz in range(-level.reach[2], level.reach[2] + 1):
+                    value = level.off[k * cells + cell]
+                    if value != wp.float64(0.0):
+                        s += value * v[_flat(c + wp.vec3i(dx, dy, dz), level.dims) * columns + column]
+                    k += 1
     return s
 
 
