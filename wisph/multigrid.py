@@ -495,40 +495,42 @@ class Multigrid:
                       inputs=[last, self._step, source, target, wp.float64(keep), wp.float64(scale)], device=dev)
             source, target = target, source
 
-    def apply(self, pairs: Pairs, a: wp.array, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array) -> None:
+    def apply(self, pairs: Pairs, a: wp.array, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array,
+              launch=wp.launch) -> None:
         """z = M r: the two-level cycle over the particles, its correction from ``cycles`` grid cycles (module
         docstring). On entry z holds D^-1 r (as the PCG kernels of :mod:`wisph.ppe` leave it),
         from which the pre-smoothing from zero, omega D^-1 r, is taken.
 
         Every level's r is zero between cycles (each cycle's last reader clears it), so that the restrictions
-        can sum into it without a clearing pass of their own."""
+        can sum into it without a clearing pass of their own. ``launch`` stands for ``wp.launch`` (the PPE
+        solver passes a recorder)."""
         dev, n, omega, w = self.device, pairs.count.shape[0], self.omega, self._w
         levels = self.levels
-        wp.launch(_fine_restrict, dim=n, inputs=[pairs, a, diag, r, z, omega, self.aggregate, levels[0]], device=dev)
+        launch(_fine_restrict, dim=n, inputs=[pairs, a, diag, r, z, omega, self.aggregate, levels[0]], device=dev)
         for cycle in range(self.cycles):
             if cycle > 0:
-                wp.launch(_grid_next_cycle, dim=self.cells(levels[0]),
-                          inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1])], device=dev)
-            self._grid_cycle(last_cycle=cycle == self.cycles - 1)
-        wp.launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
-                                                z, omega, self.correction, int(len(levels) == 1), w], device=dev)
-        wp.launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
+                launch(_grid_next_cycle, dim=self.cells(levels[0]),
+                       inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1])], device=dev)
+            self._grid_cycle(cycle == self.cycles - 1, launch)
+        launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
+                                             z, omega, self.correction, int(len(levels) == 1), w], device=dev)
+        launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
 
-    def _grid_cycle(self, last_cycle: bool) -> None:
+    def _grid_cycle(self, last_cycle: bool, launch) -> None:
         """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the
         next cycle unless this is the last one."""
         dev, omega, levels = self.device, self.omega, self.levels
         for fine, coarse in zip(levels, levels[1:]):
-            wp.launch(_grid_presmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
-            wp.launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
+            launch(_grid_presmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
+            launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         last = levels[-1]
-        wp.launch(_coarsest_solve, dim=[self.cells(last), self._lanes], inputs=[self._solve, last],
-                  block_dim=self._lanes, device=dev)
+        launch(_coarsest_solve, dim=[self.cells(last), self._lanes], inputs=[self._solve, last],
+               block_dim=self._lanes, device=dev)
         for fine, coarse in zip(reversed(levels[:-1]), reversed(levels[1:])):
-            wp.launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse, self.correction, int(coarse is last)],
-                      device=dev)
+            launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse, self.correction, int(coarse is last)],
+                   device=dev)
             clear = last_cycle or fine is not levels[0]
-            wp.launch(_grid_postsmooth, dim=self.cells(fine), inputs=[fine, omega, int(clear)], device=dev)
+            launch(_grid_postsmooth, dim=self.cells(fine), inputs=[fine, omega, int(clear)], device=dev)
 
     def describe(self) -> str:
         return " > ".join(f"{self.cells(level)} cells x {stencil}" for level, stencil in zip(self.levels, self.stencils))

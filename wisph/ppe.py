@@ -134,9 +134,16 @@ def _clear_sums(sums: wp.array(dtype=wp.float64)):
     _clear(sums)
 
 
-def _launch_blocks(kernel, n: int, inputs, device) -> None:
+def _launch_blocks(kernel, n: int, inputs, device, launch=wp.launch):
     """A kernel that reduces over blocks of TILE rows (``block, lane = wp.tid()``): ceil(n / TILE) blocks."""
-    wp.launch(kernel, dim=[(n + TILE - 1) // TILE, TILE], inputs=inputs, block_dim=TILE, device=device)
+    return launch(kernel, dim=[(n + TILE - 1) // TILE, TILE], inputs=inputs, block_dim=TILE, device=device)
+
+
+def _record(commands: list):
+    """A stand-in for ``wp.launch`` that records each launch (``record_cmd``) into ``commands`` instead."""
+    def launch(kernel, **arguments):
+        commands.append(wp.launch(kernel, record_cmd=True, **arguments))
+    return launch
 
 
 @wp.kernel
@@ -268,7 +275,8 @@ class PressureSolver:
       test included, is one CUDA graph with a device-side while loop (``wp.capture_while``), captured once
       and replayed every step; the host reads the outcome once, after the solve;
     - ``"device_loop"`` (the default on the CPU): the same loop run eagerly, the flag read after every
-      iteration (a plain memory read on the CPU);
+      iteration (a plain memory read on the CPU); an iteration's launches are recorded once (``wp.Launch``) and
+      replayed, which saves the packing of their arguments (two thirds of a small launch's cost on the CPU);
     - ``"chunked"``: the host reads the convergence flag every ``check_every`` iterations (iterations past
       convergence are masked out on the device, so the iterates are the same). This is the simple reference
       path, and the one used on CUDA devices without conditional graph nodes.
@@ -307,7 +315,7 @@ class PressureSolver:
         # a "done" flag left at 0 (the start's sums, apply_matrix) and apply_matrix's own sums
         self._never_done, self._scratch = scalar(wp.int32), wp.zeros(SUMS, dtype=wp.float64, device=self.device)
         self.a = None
-        self._graphs = {}  # captured solves by the addresses they were captured with
+        self._graphs = {}  # captured solves (graph) or recorded iterations (device_loop), by the addresses they use
 
     def assemble(self, x: wp.array, kind: wp.array, free_surface: wp.array, b: wp.array) -> None:
         """Coefficients a_ij, the diagonal, the Dirichlet rows and the right side -b for the current step."""
@@ -335,19 +343,20 @@ class PressureSolver:
                                                self.max_iterations, self.sums, self.done, self.iterations,
                                                self.running], device=dev)
 
-    def _iteration(self, p: wp.array) -> None:
-        """One PCG iteration; a no-op on the device once ``done`` is set."""
+    def _iteration(self, p: wp.array, launch=wp.launch) -> None:
+        """One PCG iteration; a no-op on the device once ``done`` is set. ``launch`` stands for ``wp.launch``."""
         nl, dev, n = self.neighbours, self.device, self.neighbours.n
-        _launch_blocks(_matvec, n, [nl.pairs, self.a, self.diag, self.direction, self.done, self.ap, self.sums], dev)
-        wp.launch(_step_solution, dim=n, inputs=[p, self.r, self.z, self.direction, self.ap, self.inv_diag, self.rz,
-                                                 self.sums, self.done], device=dev)
+        _launch_blocks(_matvec, n, [nl.pairs, self.a, self.diag, self.direction, self.done, self.ap, self.sums], dev,
+                       launch)
+        launch(_step_solution, dim=n, inputs=[p, self.r, self.z, self.direction, self.ap, self.inv_diag, self.rz,
+                                              self.sums, self.done], device=dev)
         if self.multigrid is not None:
-            self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z)
-        _launch_blocks(_residual_dots, n, [self.r, self.z, self.done, self.sums], dev)
-        wp.launch(_finish_iteration, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
-                                                    self.max_iterations, self.sums, self.beta, self.done,
-                                                    self.iterations, self.running], device=dev)
-        wp.launch(_step_direction, dim=n, inputs=[self.z, self.beta, self.done, self.direction], device=dev)
+            self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, launch)
+        _launch_blocks(_residual_dots, n, [self.r, self.z, self.done, self.sums], dev, launch)
+        launch(_finish_iteration, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
+                                                 self.max_iterations, self.sums, self.beta, self.done,
+                                                 self.iterations, self.running], device=dev)
+        launch(_step_direction, dim=n, inputs=[self.z, self.beta, self.done, self.direction], device=dev)
 
     def apply_matrix(self, v: wp.array, out: wp.array) -> None:
         """out = K v with the assembled matrix, by the kernel the solve uses (for analysis and tests)."""
@@ -365,31 +374,47 @@ class PressureSolver:
         wp.launch(_outcome, dim=1, inputs=[self.iterations, self.done, self.rr, self.bb, self._outcome],
                   device=self.device)
 
-    def _solve_on_device(self, p: wp.array) -> None:
-        self._start(p)
-        wp.capture_while(self.running, self._iteration, p=p)
-        self._record_outcome()
+    def _cached(self, p: wp.array, make):
+        """The captured solve or the recorded iteration for the arrays in use (``make()`` on a new set: list
+        growth, or the two sets that reordering alternates between)."""
+        nl = self.neighbours
+        key = (self.mode, p.ptr, self.a.ptr, nl.index.ptr, nl.count.ptr, self.tolerance, self.max_iterations,
+               id(self.multigrid))
+        if key not in self._graphs:
+            if len(self._graphs) >= 4:
+                self._graphs.clear()
+            self._graphs[key] = make()
+        return self._graphs[key]
+
+    def _capture(self, p: wp.array):
+        with wp.ScopedCapture(device=self.device) as capture:
+            self._start(p)
+            wp.capture_while(self.running, self._iteration, p=p)
+            self._record_outcome()
+        return capture.graph
+
+    def _record_iteration(self, p: wp.array) -> list:
+        commands = []
+        self._iteration(p, _record(commands))
+        return commands
 
     def solve(self, p: wp.array) -> SolveReport:
         """Solve K p = -b in place; ``p`` holds the warm start on entry (float64)."""
         if self.mode == "graph":
-            nl = self.neighbours
-            key = (p.ptr, self.a.ptr, nl.index.ptr, nl.count.ptr, self.tolerance, self.max_iterations, id(self.multigrid))
-            graph = self._graphs.get(key)
-            if graph is None:  # new arrays (list growth; reordering alternates two sets): capture once each
-                if len(self._graphs) >= 4:
-                    self._graphs.clear()
-                try:
-                    with wp.ScopedCapture(device=self.device) as capture:
-                        self._solve_on_device(p)
-                except RuntimeError as error:  # a driver or toolkit that cannot build the loop: the simple path
-                    warnings.warn(f"PPE solve graph not available ({error}); using host-checked iterations")
-                    self.mode = "chunked"
-                    return self.solve(p)
-                graph = self._graphs[key] = capture.graph
+            try:
+                graph = self._cached(p, lambda: self._capture(p))
+            except RuntimeError as error:  # a driver or toolkit that cannot build the loop: the simple path
+                warnings.warn(f"PPE solve graph not available ({error}); using host-checked iterations")
+                self.mode = "chunked"
+                return self.solve(p)
             wp.capture_launch(graph)
         elif self.mode == "device_loop":
-            self._solve_on_device(p)
+            commands = self._cached(p, lambda: self._record_iteration(p))
+            self._start(p)
+            while self.running.numpy()[0]:
+                for command in commands:
+                    command.launch()
+            self._record_outcome()
         else:
             self._start(p)
             iteration = 0
