@@ -6,12 +6,13 @@ written five ways, each timed per launch inside a captured CUDA graph of 50 laun
 
 - cell-major coefficients ``[cell * 27 + s]``, a loop over the 27 with a branch on zero coefficients (before);
 - slot-major ``[s * cells + cell]``, the same loop;
-- slot-major, the 3 x 3 x 3 loop unrolled, without a branch, neighbour indices clamped into the grid (now);
+- slot-major, the 3 x 3 x 3 loop unrolled, without a branch, neighbour indices clamped into the grid: the
+  library's own ``_grid_apply``;
 - slot-major, unrolled, with the branch;
 - one 32-lane block per cell, a lane per coefficient, summed by the block.
 
-and the coarsest grid's solve as a dense matrix (one thread, or one 32-lane block, per row). The kernels are
-the alternatives measured, not the library's; each is checked against the first.
+and the coarsest grid's solve as a dense matrix (one thread, or one 32-lane block, per row). Apart from the
+library's, the kernels are the alternatives measured; each result is checked against the first.
 
     python benchmarks/grid_stencil.py cuda:0
 """
@@ -24,59 +25,32 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
 
-from wisph.multigrid import _coords, _flat, _stencil_offset  # noqa: E402
+from wisph.multigrid import Level, _coords, _flat, _grid_apply, _stencil_offset  # noqa: E402
 
 
 @wp.kernel
-def k_aos_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
-                 v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+def k_loop_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
+                  cell_stride: int, slot_stride: int, v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    """A loop over the 27 with a branch on zero coefficients; coefficient s of a cell at
+    ``cell * cell_stride + s * slot_stride`` (cell-major: 27, 1; slot-major: 1, cells)."""
     cell = wp.tid()
     if diag[cell] == wp.float64(0.0):
         return
     s = diag[cell] * v[cell]
     c = _coords(cell, dims)
     for k in range(27):
-        value = off[cell * 27 + k]
+        value = off[cell * cell_stride + k * slot_stride]
         if value != wp.float64(0.0):
             s += value * v[_flat(c + _stencil_offset(k, reach), dims)]
     y[cell] = s
 
 
 @wp.kernel
-def k_soa_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
-                 v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+def k_library(level: Level, v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    """The library's product (wisph.multigrid._grid_apply): at reach 1 in 3D, unrolled without a branch."""
     cell = wp.tid()
-    if diag[cell] == wp.float64(0.0):
-        return
-    cells = diag.shape[0]
-    s = diag[cell] * v[cell]
-    c = _coords(cell, dims)
-    n = (2 * reach[0] + 1) * (2 * reach[1] + 1) * (2 * reach[2] + 1)
-    for k in range(n):
-        value = off[k * cells + cell]
-        if value != wp.float64(0.0):
-            s += value * v[_flat(c + _stencil_offset(k, reach), dims)]
-    y[cell] = s
-
-
-@wp.kernel
-def k_soa_static(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float64), off: wp.array(dtype=wp.float64),
-                 v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
-    cell = wp.tid()
-    if diag[cell] == wp.float64(0.0):
-        return
-    cells = diag.shape[0]
-    s = diag[cell] * v[cell]
-    c = _coords(cell, dims)
-    hi = dims - wp.vec3i(1, 1, 1)
-    for dx in range(3):
-        ix = wp.clamp(c[0] + dx - 1, 0, hi[0]) * dims[1]
-        for dy in range(3):
-            iy = (ix + wp.clamp(c[1] + dy - 1, 0, hi[1])) * dims[2]
-            for dz in range(3):
-                k = (dx * 3 + dy) * 3 + dz
-                s += off[k * cells + cell] * v[iy + wp.clamp(c[2] + dz - 1, 0, hi[2])]
-    y[cell] = s
+    if level.diag[cell] != wp.float64(0.0):
+        y[cell] = _grid_apply(level, cell, v)
 
 
 @wp.kernel
@@ -186,24 +160,32 @@ def main():
             break
         dims = [(d + 1) // 2 for d in dims]
     print(f"{device.name}, warp {wp.__version__}; us per launch in a captured graph of 50")
-    print("| cells | active | aos+branch (now) | soa+branch | soa static branchless | soa static branch | warp per cell |")
+    print("| cells | active | cell-major, loop + branch (before) | slot-major, loop + branch | "
+          "slot-major, unrolled, no branch (the library's) | slot-major, unrolled + branch | warp per cell |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     reach = wp.vec3i(1, 1, 1)
     for g in grids:
         row = []
-        for kernel, aos, tiled in [(k_aos_branch, True, False), (k_soa_branch, False, False), (k_soa_static, False, False),
-                                   (k_soa_static_branch, False, False), (k_warp_per_cell, False, True)]:
-            diag, off, v, y, active = make_level(g, 0.4, device, aos)
+        dims = wp.vec3i(*g)
+        for variant in ("cell-major", "slot-major", "library", "unrolled + branch", "warp per cell"):
+            diag, off, v, y, active = make_level(g, 0.4, device, aos=variant == "cell-major")
             cells = diag.shape[0]
-            if tiled:
-                f = lambda: wp.launch(kernel, dim=[cells, 32], inputs=[wp.vec3i(*g), reach, diag, off, v, y], block_dim=32, device=device)
-            else:
-                f = lambda: wp.launch(kernel, dim=cells, inputs=[wp.vec3i(*g), reach, diag, off, v, y], device=device)
-            row.append(timed_graph(device, f))
-            if kernel is k_aos_branch:
+            dim, block_dim, kernel, inputs = cells, 256, k_soa_static_branch, [dims, reach, diag, off, v, y]
+            if variant in ("cell-major", "slot-major"):
+                strides = [27, 1] if variant == "cell-major" else [1, cells]
+                kernel, inputs = k_loop_branch, [dims, reach, diag, off, *strides, v, y]
+            elif variant == "library":
+                level = Level()
+                level.dims, level.reach, level.diag, level.off = dims, reach, diag, off
+                kernel, inputs = k_library, [level, v, y]
+            elif variant == "warp per cell":
+                dim, block_dim, kernel = [cells, 32], 32, k_warp_per_cell
+            row.append(timed_graph(device, lambda: wp.launch(kernel, dim=dim, inputs=inputs, block_dim=block_dim,
+                                                             device=device)))
+            if variant == "cell-major":
                 reference = y.numpy().copy()
-            elif device.is_cuda or not tiled:
-                assert np.allclose(y.numpy(), reference, rtol=1e-12, atol=1e-12), kernel.key
+            elif device.is_cuda or variant != "warp per cell":  # a CPU block is one thread: no block sum there
+                assert np.allclose(y.numpy(), reference, rtol=1e-12, atol=1e-12), variant
         print(f"| {math.prod(g)} | {active} | " + " | ".join(f"{t:.2f}" for t in row) + " |")
     n = math.prod(grids[-1])
     z = wp.array(np.random.default_rng(2).standard_normal((n, n)), dtype=wp.float64, device=device)

@@ -15,9 +15,9 @@ Hierarchy (rebuilt every step, after the PPE is assembled):
   (a grid coarser than about 200 cells made the cycle worse, not better, in the measurements below).
 
 Every coarse matrix is the Galerkin product K_{l+1} = P^T K_l P with piecewise-constant P (a sum of the
-entries over pairs of aggregates), stored densely on its grid as a stencil of (2R + 1)^3 coefficients per cell
+entries over pairs of aggregates), stored densely on its grid as a stencil of (2R + 1)^d coefficients per cell
 (slot-major, ``[s * cells + cell]``, so that neighbouring threads read neighbouring addresses), where
-R = ceil(cutoff / (aggregate d0)) on level 1 and 1 above it (0 across the plane in 2D). The products of an M-matrix stay M-matrices
+R = ceil(cutoff / (aggregate d0)) on level 1 and 1 above it. The products of an M-matrix stay M-matrices
 (diagonally dominant, non-positive couplings), so damped Jacobi is a valid smoother on every level.
 
 The preconditioner z = M r is one symmetric two-level cycle over the particles: damped-Jacobi pre-smoothing
@@ -83,7 +83,7 @@ class Level:
     """One coarse grid: cell counts, stencil reach, and the matrix and vectors of its cells."""
 
     dims: wp.vec3i
-    reach: wp.vec3i  # stencil half-width per axis (0 on z in 2D): 1 on every grid but a first one finer than the cutoff
+    reach: wp.vec3i  # stencil half-width per axis (0 on z in 2D); 1 on all grids but a fine first one
     diag: wp.array(dtype=wp.float64)
     inv_diag: wp.array(dtype=wp.float64)
     off: wp.array(dtype=wp.float64)  # [s * cells + cell]: K between the cell and cell + offset(s)
