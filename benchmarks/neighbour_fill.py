@@ -7,8 +7,12 @@ The evidence behind benchmarks/RESULTS.md (2026-12-15) for what the list costs, 
    neighbours only (no stores). Milliseconds per launch, median of 20.
 2. a sweep sum_j a_ij v_j over the list (as ``wisph.ppe.row_product``) with a float64 vector, a float32
    vector, and the loop unrolled by 8, against its floor (8 bytes per pair, 24 per row, at 2.9 TB/s).
-3. with ``--at T``: the scene advanced to T seconds, then ms per step and fill time against how often the
-   particle arrays are reordered by cell (``reorder_every``), median of 40 steps each.
+3. with ``--at T``: the scene advanced to T seconds, then the fill there as it is, against: the query counting
+   only; the row stored as the index alone (no W, no dW/dr); the row kept in a local buffer and stored after
+   the query, so that a warp's lanes store slot k together (coalesced); and the query over a hash grid of half
+   the cell width (5^3 cells of (R/2)^3, 15.6 R^3 searched, against 3^3 of R^3, 27 R^3). Median of 20.
+4. with ``--reorder`` (and ``--at T``): ms per step and fill time against how often the particle arrays are
+   reordered by cell (``reorder_every``), median of 40 steps each.
 
 The kernels are the variants measured, not the library's.
 
@@ -22,8 +26,8 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
 from harness import scene_case, timed
-from wisph.kernels import KernelParams
-from wisph.neighbours import Pairs, _fill_row
+from wisph.kernels import KernelParams, kernel_dwdr_over_r, kernel_w
+from wisph.neighbours import Pairs, _fill_list, _fill_row
 from wisph.ppe import row_product
 
 BLOCK = 256
@@ -72,6 +76,57 @@ def count_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, cap
 
 
 @wp.kernel
+def fill_index_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
+                    count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+                    dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    """The query storing the neighbour index alone, one store per pair instead of three."""
+    i = wp.tid()
+    n = x.shape[0]
+    xi = x[i]
+    c = int(0)
+    for j in wp.hash_grid_query(grid, xi, k.radius):
+        if j != i:
+            if wp.length(xi - x[j]) < k.radius:
+                if c < capacity:
+                    index[c * n + i] = j
+                c += 1
+    count[i] = wp.min(c, capacity)
+    wp.atomic_max(max_count, 0, c)
+
+
+BUFFER = 64  # slots of the local row buffer (the case's capacity must not exceed it)
+
+
+@wp.kernel
+def fill_buffered(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
+                  count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+                  dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    """The row (index and distance) kept in a local buffer during the query, then stored slot by slot."""
+    i = wp.tid()
+    n = x.shape[0]
+    xi = x[i]
+    neighbour = wp.vector(dtype=wp.int32, length=BUFFER)
+    distance = wp.vector(dtype=wp.float32, length=BUFFER)
+    c = int(0)
+    for j in wp.hash_grid_query(grid, xi, k.radius):
+        if j != i:
+            r = wp.length(xi - x[j])
+            if r < k.radius:
+                if c < capacity:
+                    neighbour[c] = j
+                    distance[c] = r
+                c += 1
+    m = wp.min(c, capacity)
+    for q in range(m):
+        slot = q * n + i
+        index[slot] = neighbour[q]
+        w[slot] = kernel_w(distance[q], k)
+        dwdr_over_r[slot] = kernel_dwdr_over_r(distance[q], k)
+    count[i] = m
+    wp.atomic_max(max_count, 0, c)
+
+
+@wp.kernel
 def sweep64(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
             v: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
     """The library's sweep (wisph.ppe.row_product)."""
@@ -112,10 +167,44 @@ def warm_timed(device, f, repeat=20):
     return timed(device, f, repeat)
 
 
-def reorder_table(sim, at: float) -> None:
-    """Wall ms per step and fill ms against ``reorder_every``, from simulated time ``at``."""
-    while sim.time < at - 0.5 * sim.dt:
-        sim.advance()
+def fill_variants(sim) -> None:
+    """The fill at the simulation's state, and its variants (module docstring, 3); each must give the same
+    rows as the library's fill, as sets (the half-width grid visits cells in another order)."""
+    nl, x, device = sim.step.neighbours, sim.particles.x, sim.device
+    assert nl.capacity <= BUFFER
+    nl.build(x)
+    inputs = lambda grid: [grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl.w, nl.dwdr_over_r,  # noqa: E731
+                           nl._max_count]
+
+    def rows():
+        count, index = nl.count.numpy(), nl.index.numpy().reshape(nl.capacity, nl.n)
+        return count.copy(), np.sort(np.where(np.arange(nl.capacity)[:, None] < count[None, :], index, -1), axis=0)
+
+    def fill(kernel, grid):
+        return warm_timed(device, lambda: wp.launch(kernel, dim=nl.n, inputs=inputs(grid), device=device))
+
+    t_now = fill(_fill_list, nl.grid)
+    count, reference = rows()
+    t_count = fill(count_only, nl.grid)
+    times = {}
+    half = wp.HashGrid(*[2 * d for d in nl.grid_dims], device=device)
+    half.reserve(nl.n)
+    half.build(x, 0.5 * nl.kernel.radius)
+    for label, kernel, grid in (("index only", fill_index_only, nl.grid), ("buffered", fill_buffered, nl.grid),
+                                ("half-width grid", _fill_list, half)):
+        times[label] = fill(kernel, grid)
+        got_count, got = rows()
+        assert (got_count == count).all() and (got == reference).all(), label
+    t_half_grid = warm_timed(device, lambda: half.build(x, 0.5 * nl.kernel.radius))
+    t_grid = warm_timed(device, lambda: nl.grid.build(x, nl.kernel.radius))
+    print(f"t = {sim.time:.3f} s, {nl.n} particles, {count.mean():.1f} neighbours: fill now {t_now:.3f} ms; "
+          f"query and count only {t_count:.3f}; " + "; ".join(f"{k} {v:.3f}" for k, v in times.items())
+          + f"; hash grid build {t_grid:.3f}, half-width {t_half_grid:.3f}", flush=True)
+    nl.build(x)
+
+
+def reorder_table(sim) -> None:
+    """Wall ms per step and fill ms against ``reorder_every``, from the simulation's time."""
     nl = sim.step.neighbours
     for every in (20, 10, 5, 2, 1, 20):
         sim.step.reorder_every = every
@@ -137,7 +226,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cuda:0")
     parser.add_argument("--case", default="kleefsman_3d_fine")
-    parser.add_argument("--at", type=float, default=0.0, help="also the reorder table from this time (s)")
+    parser.add_argument("--at", type=float, default=0.0, help="also the fill variants at this time (s)")
+    parser.add_argument("--reorder", action="store_true", help="and the reorder table from there")
     args = parser.parse_args()
     device = wp.get_device(args.device)
     sim = scene_case(args.case)[1](device)
@@ -172,7 +262,11 @@ def main():
     print(f"hash grid build {t_grid:.3f} ms; fill now {t_now:.3f}; one atomic only on overflow {t_none:.3f}; "
           f"block max {t_block:.3f}; query and count only {t_count:.3f}")
     if args.at > 0.0:
-        reorder_table(sim, args.at)
+        while sim.time < args.at - 0.5 * sim.dt:
+            sim.advance()
+        fill_variants(sim)
+        if args.reorder:
+            reorder_table(sim)
 
 
 if __name__ == "__main__":

@@ -129,6 +129,24 @@ def test_two_weighted_grid_cycles_stay_positive_semi_definite_past_two():
     assert cycle_weights(1, 0.3, 2.5) == [1.0]
 
 
+def _grid_matrix(level, off, diag):
+    """The dense matrix of a stencil stored like a grid's K (``off`` slot-major, any reach, ``diag`` its centre),
+    checking on the way that nothing is stored past the grid's edge; and the cells' coordinates."""
+    dims = [level.dims[axis] for axis in range(3)]
+    reach = np.array([level.reach[axis] for axis in range(3)])
+    cells = int(np.prod(dims))
+    offsets = np.stack(np.meshgrid(*[np.arange(-r, r + 1) for r in reach], indexing="ij"), axis=-1).reshape(-1, 3)
+    off = off.numpy().reshape(len(offsets), cells)
+    k = np.diag(diag)
+    coords = np.stack(np.unravel_index(np.arange(cells), dims), axis=1)
+    for s, offset in enumerate(offsets):
+        neighbour = coords + offset
+        inside = np.all((neighbour >= 0) & (neighbour < np.array(dims)), axis=1)
+        k[np.arange(cells)[inside], np.ravel_multi_index(neighbour[inside].T, dims)] += off[s, inside]
+        assert (off[s, ~inside] == 0.0).all()
+    return k, coords
+
+
 def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     # Each grid cycle solves the coarsest grid with one matrix S, built once per step by running the Chebyshev
     # steps on every unit residual (wisph.multigrid). S must equal coarsest_sweeps Chebyshev steps on D^-1 K
@@ -142,17 +160,9 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     run.advance()
     multigrid = run.step.ppe.multigrid
     level = multigrid.levels[-1]
-    dims = [level.dims[axis] for axis in range(3)]
     assert [level.reach[axis] for axis in range(3)] == [1, 1, 1] and len(multigrid.levels) > 1
     cells = multigrid.cells(level)
-    off = level.off.numpy().reshape(27, cells)
-    k = np.diag(level.diag.numpy())
-    coords = np.stack(np.unravel_index(np.arange(cells), dims), axis=1)
-    for s in range(27):
-        neighbour = coords + np.array([s // 9 - 1, (s // 3) % 3 - 1, s % 3 - 1])
-        inside = np.all((neighbour >= 0) & (neighbour < np.array(dims)), axis=1)
-        k[np.arange(cells)[inside], np.ravel_multi_index(neighbour[inside].T, dims)] += off[s, inside]
-        assert (off[s, ~inside] == 0.0).all()  # no coupling stored past the grid's edge
+    k, _ = _grid_matrix(level, level.off, level.diag.numpy())
     occupied = level.diag.numpy() > 0
     assert 10 < occupied.sum() <= cells
     assert np.abs(k - k.T).max() <= 1e-12 * np.abs(k).max()
@@ -169,3 +179,42 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     level.r.assign(r)
     wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level], block_dim=1, device=run.device)
     assert np.allclose(level.y.numpy(), x @ r, rtol=1e-10, atol=1e-10 * np.abs(x @ r).max())
+
+
+def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
+    # A grid cycle visits each grid twice (wisph.multigrid): its restriction forms K x of the pre-smoothing as
+    # omega K D^-1 r, and its post-smoothing forms K P y_coarse from the couplings to the few coarse cells around.
+    # Both stored matrices must equal the products formed here in numpy from the stored stencil, on every grid
+    # above the coarsest of hydrostatic_3d (its first grid has reach 2, the others 1: both stencil loops):
+    # K D^-1 stored as its stencil, K P as [slot b, cell] with coarse cell (c - reach)_+ / 2 + b. Tolerance
+    # 1e-14 relative: a sum of at most a few float64 terms in another order.
+    run = Simulation(load_scene("hydrostatic_3d"), device="cpu")
+    run.advance()
+    multigrid = run.step.ppe.multigrid
+    levels = multigrid.levels
+    assert [levels[0].reach[axis] for axis in range(3)] == [2, 2, 2]
+    for fine, coarse in zip(levels, levels[1:]):
+        k, coords = _grid_matrix(fine, fine.off, fine.diag.numpy())
+        cells, coarse_cells = multigrid.cells(fine), multigrid.cells(coarse)
+        reach = np.array([fine.reach[axis] for axis in range(3)])
+        coarse_dims = [coarse.dims[axis] for axis in range(3)]
+        parent = np.ravel_multi_index((coords // 2).T, coarse_dims)
+        p = np.zeros((cells, coarse_cells))
+        p[np.arange(cells), parent] = 1.0
+        kp = k @ p
+        # K D^-1 without its centre, as the scaled stencil stores it
+        kd, _ = _grid_matrix(fine, fine.scaled, np.zeros(cells))
+        expected = (k - np.diag(np.diag(k))) * fine.inv_diag.numpy()[None, :]
+        assert np.abs(kd - expected).max() <= 1e-14 * np.abs(expected).max()
+        widths = reach + 1
+        coupling = fine.coupling.numpy().reshape(int(np.prod(widths)), cells)
+        base = np.maximum(coords - reach, 0) // 2
+        stored = np.zeros((cells, coarse_cells))
+        for b, slot in enumerate(np.stack(np.meshgrid(*[np.arange(w) for w in widths], indexing="ij"),
+                                          axis=-1).reshape(-1, 3)):
+            target = base + slot
+            inside = np.all(target < np.array(coarse_dims), axis=1)
+            assert (coupling[b, ~inside] == 0.0).all()
+            stored[np.arange(cells)[inside], np.ravel_multi_index(target[inside].T, coarse_dims)] += coupling[b, inside]
+        assert np.abs(kp).max() > 0.0
+        assert np.abs(stored - kp).max() <= 1e-14 * np.abs(kp).max()

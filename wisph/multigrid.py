@@ -26,7 +26,11 @@ scaled by ``correction``, the same smoothing after. The first grid's correction 
 over the grids (the same pieces, level by level), each on the residual the earlier ones left. The coarsest
 grid is solved by ``coarsest_sweeps`` steps of Chebyshev iteration on D^-1 K over [``coarsest_low``, 2]
 (:func:`chebyshev_coefficients`), started from zero; being linear in r, those steps are run once per step on
-the unit residuals of all its cells, and each cycle applies the resulting matrix in one launch.
+the unit residuals of all its cells, and each cycle applies the resulting matrix in one launch. On every other
+grid a cycle runs two kernels, not four: the restriction forms the pre-smoothed x's K x as omega K D^-1 r, from
+a stored stencil of K D^-1, and the post-smoothing forms the prolonged x's as that plus c (K P) y_coarse, from
+a cell's (R + 1)^d couplings to the coarse cells around it (8 in 3D against the 27 of K's stencil); both are
+rebuilt with the matrices, once per step.
 
 M is symmetric and positive definite, so CG applies:
 
@@ -73,7 +77,7 @@ import numpy as np
 import warp as wp
 
 from .neighbours import Pairs
-from .ppe import row_product
+from .ppe import TILE, launch_blocks, residual_dots, row_product
 
 wp.set_module_options({"enable_backward": False})
 
@@ -87,6 +91,11 @@ class Level:
     diag: wp.array(dtype=wp.float64)
     inv_diag: wp.array(dtype=wp.float64)
     off: wp.array(dtype=wp.float64)  # [s * cells + cell]: K between the cell and cell + offset(s)
+    # Below the coarsest grid only (empty there), rebuilt with the matrix; they let a cycle visit each grid twice
+    # (see _grid_restrict and _grid_postsmooth):
+    scaled: wp.array(dtype=wp.float64)  # [s * cells + cell]: off times D^-1 of the neighbour, the stencil of K D^-1
+    coupling: wp.array(dtype=wp.float64)  # [b * cells + cell]: K P, the cell's coupling to the coarse cells
+    t: wp.array(dtype=wp.float64)  # K x after the pre-smoothing
     r: wp.array(dtype=wp.float64)
     x: wp.array(dtype=wp.float64)
     y: wp.array(dtype=wp.float64)
@@ -121,39 +130,61 @@ def _stencil_size(reach: wp.vec3i) -> int:
 
 
 @wp.func
-def _grid_apply_at(level: Level, cell: int, v: wp.array(dtype=wp.float64), columns: int, column: int) -> wp.float64:
-    """(K_l V)[cell, column] for V stored as [cell * columns + column] (a vector: 1 column)."""
-    cells = level.diag.shape[0]
-    c = _coords(cell, level.dims)
-    s = level.diag[cell] * v[cell * columns + column]
-    if level.reach[0] == 1 and level.reach[1] == 1 and level.reach[2] == 1:
+def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=wp.float64), cell: int,
+                 v: wp.array(dtype=wp.float64), columns: int, column: int) -> wp.float64:
+    """sum_s off[s, cell] V[cell + offset(s), column] for V stored as [cell * columns + column] (a vector: 1
+    column): a stencil without its centre, with the slot-major layout of Level.off."""
+    cells = dims[0] * dims[1] * dims[2]
+    c = _coords(cell, dims)
+    s = wp.float64(0.0)
+    if reach[0] == 1 and reach[1] == 1 and reach[2] == 1:
         # In 3D, the 3 x 3 x 3 stencil unrolled, without a branch, so that its 27 loads are independent: a
         # neighbour past the grid's edge has coefficient 0 and its index is clamped into the grid. Twice as fast
         # as the loop below on the H100 (benchmarks/RESULTS.md); 2D grids (9 coefficients) take the loop.
-        hi = level.dims - wp.vec3i(1, 1, 1)
+        hi = dims - wp.vec3i(1, 1, 1)
         for dx in range(3):
-            ix = wp.clamp(c[0] + dx - 1, 0, hi[0]) * level.dims[1]
+            ix = wp.clamp(c[0] + dx - 1, 0, hi[0]) * dims[1]
             for dy in range(3):
-                iy = (ix + wp.clamp(c[1] + dy - 1, 0, hi[1])) * level.dims[2]
+                iy = (ix + wp.clamp(c[1] + dy - 1, 0, hi[1])) * dims[2]
                 for dz in range(3):
                     neighbour = iy + wp.clamp(c[2] + dz - 1, 0, hi[2])
-                    s += level.off[((dx * 3 + dy) * 3 + dz) * cells + cell] * v[neighbour * columns + column]
+                    s += off[((dx * 3 + dy) * 3 + dz) * cells + cell] * v[neighbour * columns + column]
     else:
         k = int(0)  # the slot of offset (dx, dy, dz), as _stencil_index numbers them
-        for dx in range(-level.reach[0], level.reach[0] + 1):
-            for dy in range(-level.reach[1], level.reach[1] + 1):
-                for dz in range(-level.reach[2], level.reach[2] + 1):
-                    value = level.off[k * cells + cell]
+        for dx in range(-reach[0], reach[0] + 1):
+            for dy in range(-reach[1], reach[1] + 1):
+                for dz in range(-reach[2], reach[2] + 1):
+                    value = off[k * cells + cell]
                     if value != wp.float64(0.0):
-                        s += value * v[_flat(c + wp.vec3i(dx, dy, dz), level.dims) * columns + column]
+                        s += value * v[_flat(c + wp.vec3i(dx, dy, dz), dims) * columns + column]
                     k += 1
     return s
+
+
+@wp.func
+def _grid_apply_at(level: Level, cell: int, v: wp.array(dtype=wp.float64), columns: int, column: int) -> wp.float64:
+    """(K_l V)[cell, column] for V stored as [cell * columns + column] (a vector: 1 column)."""
+    return level.diag[cell] * v[cell * columns + column] + _stencil_sum(level.dims, level.reach, level.off, cell, v,
+                                                                        columns, column)
 
 
 @wp.func
 def _grid_apply(level: Level, cell: int, v: wp.array(dtype=wp.float64)) -> wp.float64:
     """(K_l v)_cell."""
     return _grid_apply_at(level, cell, v, 1, 0)
+
+
+@wp.func
+def _parent_base(c: wp.vec3i, reach: wp.vec3i) -> wp.vec3i:
+    """The lowest coarse cell, per axis, that a neighbour of fine cell c (within reach, inside the grid) lies in,
+    relative to c's own coarse cell c / 2; the neighbours' coarse cells are base + b for b in [0, reach] per
+    axis (:func:`_coupling_size` of them)."""
+    return wp.max(c - reach, wp.vec3i(0, 0, 0)) / 2 - c / 2
+
+
+@wp.func
+def _coupling_size(reach: wp.vec3i) -> int:
+    return (reach[0] + 1) * (reach[1] + 1) * (reach[2] + 1)
 
 
 # ---- building the hierarchy ---------------------------------------------------------------------------------
@@ -227,6 +258,35 @@ def _invert_diagonal(level: Level):
     level.inv_diag[cell] = wp.where(d > wp.float64(0.0), wp.float64(1.0) / d, wp.float64(0.0))
 
 
+@wp.kernel
+def _cycle_matrices(fine: Level, coarse: Level):
+    """The stencil of K D^-1 (``scaled``) and K P (``coupling``) of a grid that is not the coarsest, from its
+    matrix and inverse diagonal."""
+    cell = wp.tid()
+    cells = fine.diag.shape[0]
+    c = _coords(cell, fine.dims)
+    base = _parent_base(c, fine.reach)
+    width = fine.reach + wp.vec3i(1, 1, 1)
+    for slot in range(_coupling_size(fine.reach)):
+        fine.coupling[slot * cells + cell] = wp.float64(0.0)
+    if fine.diag[cell] == wp.float64(0.0):
+        for k in range(_stencil_size(fine.reach)):
+            fine.scaled[k * cells + cell] = wp.float64(0.0)
+        return
+    centre = -base  # the slot of the cell's own coarse cell
+    fine.coupling[((centre[0] * width[1] + centre[1]) * width[2] + centre[2]) * cells + cell] = fine.diag[cell]
+    for k in range(_stencil_size(fine.reach)):
+        value = fine.off[k * cells + cell]
+        scaled = wp.float64(0.0)
+        if value != wp.float64(0.0):
+            neighbour = c + _stencil_offset(k, fine.reach)
+            scaled = value * fine.inv_diag[_flat(neighbour, fine.dims)]
+            b = neighbour / 2 - c / 2 - base
+            at = ((b[0] * width[1] + b[1]) * width[2] + b[2]) * cells + cell
+            fine.coupling[at] = fine.coupling[at] + value
+        fine.scaled[k * cells + cell] = scaled
+
+
 # ---- the V-cycle ------------------------------------------------------------------------------------------
 
 @wp.kernel
@@ -262,50 +322,69 @@ def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: in
 @wp.kernel
 def _fine_postsmooth(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
                      inv_diag: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64),
-                     omega: wp.float64, z: wp.array(dtype=wp.float64)):
-    i = wp.tid()
-    z[i] = w[i] + omega * inv_diag[i] * (r[i] - row_product(pairs, i, a, diag, w))
+                     omega: wp.float64, done: wp.array(dtype=wp.int32), z: wp.array(dtype=wp.float64),
+                     sums: wp.array(dtype=wp.float64)):
+    """z = w + omega D^-1 (r - K w), and the solve's r . z and r . r (:func:`wisph.ppe.residual_dots`)."""
+    block, lane = wp.tid()
+    i = block * TILE + lane
+    ri = wp.float64(0.0)
+    zi = wp.float64(0.0)
+    if i < r.shape[0]:
+        zi = w[i] + omega * inv_diag[i] * (r[i] - row_product(pairs, i, a, diag, w))
+        z[i] = zi
+        if done[0] == 0:
+            ri = r[i]
+    residual_dots(ri, zi, lane, sums)
 
 
 @wp.kernel
-def _grid_presmooth(level: Level, omega: wp.float64):
-    cell = wp.tid()
-    level.x[cell] = omega * level.inv_diag[cell] * level.r[cell]
-
-
-@wp.kernel
-def _grid_restrict(fine: Level, coarse: Level):
-    cell = wp.tid()
-    if fine.diag[cell] != wp.float64(0.0):
-        I = _flat(_coords(cell, fine.dims) / 2, coarse.dims)
-        wp.atomic_add(coarse.r, I, fine.r[cell] - _grid_apply(fine, cell, fine.x))
-
-
-@wp.kernel
-def _grid_prolong(fine: Level, coarse: Level, correction: wp.float64, clear: int):
-    """x += c y_coarse; with ``clear`` (the coarse grid is the coarsest) its r is cleared for the next cycle's
-    restriction: every cell of it that holds a residual has a child here."""
+def _grid_restrict(fine: Level, coarse: Level, omega: wp.float64):
+    """Pre-smoothing from zero, x = omega D^-1 r, and its residual r - K x summed into the coarse cells. K x is
+    omega (r + (K D^-1 - I) r), so the kernel reads r, not x; it keeps t = K x for the post-smoothing."""
     cell = wp.tid()
     if fine.diag[cell] != wp.float64(0.0):
-        I = _flat(_coords(cell, fine.dims) / 2, coarse.dims)
-        fine.x[cell] = fine.x[cell] + correction * coarse.y[I]
-        if clear == 1:
-            coarse.r[I] = wp.float64(0.0)
+        r = fine.r[cell]
+        fine.x[cell] = omega * fine.inv_diag[cell] * r
+        t = omega * (r + _stencil_sum(fine.dims, fine.reach, fine.scaled, cell, fine.r, 1, 0))
+        fine.t[cell] = t
+        wp.atomic_add(coarse.r, _flat(_coords(cell, fine.dims) / 2, coarse.dims), r - t)
 
 
 @wp.kernel
-def _grid_postsmooth(level: Level, omega: wp.float64, clear: int):
-    """y = x + omega D^-1 (r - K x); with ``clear``, r is cleared for the next cycle's restriction (only this
-    cell reads it)."""
+def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: wp.float64, clear: int,
+                     clear_coarse: int):
+    """The coarse correction prolonged by injection, x + c P y_coarse, then y = x + omega D^-1 (r - K x), with
+    K x = t + c (K P) y_coarse: the couplings to the few coarse cells around, instead of the full stencil.
+    With ``clear`` r is cleared for the next cycle's restriction (only this cell reads it), with
+    ``clear_coarse`` (the coarse grid is the coarsest) the coarse r: every coarse cell that holds a residual has
+    a child here."""
     cell = wp.tid()
-    inv = level.inv_diag[cell]
-    r = level.r[cell]
+    inv = fine.inv_diag[cell]
+    r = fine.r[cell]
     if clear == 1:
-        level.r[cell] = wp.float64(0.0)
+        fine.r[cell] = wp.float64(0.0)
     if inv == wp.float64(0.0):  # an empty cell (air, or beyond the walls)
-        level.y[cell] = wp.float64(0.0)
+        fine.y[cell] = wp.float64(0.0)
         return
-    level.y[cell] = level.x[cell] + omega * inv * (r - _grid_apply(level, cell, level.x))
+    cells = fine.diag.shape[0]
+    c = _coords(cell, fine.dims)
+    parent = c / 2
+    base = parent + _parent_base(c, fine.reach)
+    hi = coarse.dims - wp.vec3i(1, 1, 1)
+    kpy = wp.float64(0.0)
+    b = int(0)
+    for bx in range(fine.reach[0] + 1):
+        ix = wp.min(base[0] + bx, hi[0]) * coarse.dims[1]
+        for by in range(fine.reach[1] + 1):
+            iy = (ix + wp.min(base[1] + by, hi[1])) * coarse.dims[2]
+            for bz in range(fine.reach[2] + 1):
+                kpy += fine.coupling[b * cells + cell] * coarse.y[iy + wp.min(base[2] + bz, hi[2])]
+                b += 1
+    own = _flat(parent, coarse.dims)
+    x = fine.x[cell] + correction * coarse.y[own]
+    fine.y[cell] = x + omega * inv * (r - fine.t[cell] - correction * kpy)
+    if clear_coarse == 1:
+        coarse.r[own] = wp.float64(0.0)
 
 
 @wp.kernel
@@ -436,8 +515,9 @@ class Multigrid:
         self.stencils: list[int] = []
         while True:
             reaches = [reach if dims[axis] > 1 else 0 for axis in range(3)]
-            self.levels.append(self._level(dims, reaches))
-            if math.prod(dims) <= coarsest or max(dims) == 1:
+            last = math.prod(dims) <= coarsest or max(dims) == 1
+            self.levels.append(self._level(dims, reaches, last))
+            if last:
                 break
             dims = [(d + 1) // 2 for d in dims]
             reach = 1
@@ -449,7 +529,7 @@ class Multigrid:
                                                   for _ in range(3))
         self._lanes = 32 if self.device.is_cuda else 1  # threads per row of the coarsest solve
 
-    def _level(self, dims, reaches) -> Level:
+    def _level(self, dims, reaches, coarsest: bool) -> Level:
         cells = math.prod(dims)
         stencil = math.prod(2 * r + 1 for r in reaches)
         level = Level()
@@ -457,6 +537,9 @@ class Multigrid:
         level.reach = wp.vec3i(*reaches)
         new = lambda size: wp.zeros(size, dtype=wp.float64, device=self.device)  # noqa: E731
         level.diag, level.inv_diag, level.off = new(cells), new(cells), new(cells * stencil)
+        below = 0 if coarsest else cells  # the arrays that only grids with a coarser one below use
+        level.scaled, level.coupling = new(below * stencil), new(below * math.prod(r + 1 for r in reaches))
+        level.t = new(below)
         level.r, level.x, level.y, level.u = (new(cells) for _ in range(4))
         self.stencils.append(stencil)
         return level
@@ -479,6 +562,8 @@ class Multigrid:
             wp.launch(_coarsen_grid, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         for level in self.levels:
             wp.launch(_invert_diagonal, dim=self.cells(level), inputs=[level], device=dev)
+        for fine, coarse in zip(self.levels, self.levels[1:]):
+            wp.launch(_cycle_matrices, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         self._build_coarsest_solve()
 
     def _build_coarsest_solve(self) -> None:
@@ -496,10 +581,11 @@ class Multigrid:
             source, target = target, source
 
     def apply(self, pairs: Pairs, a: wp.array, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array,
-              launch=wp.launch) -> None:
+              done: wp.array, sums: wp.array, launch=wp.launch) -> None:
         """z = M r: the two-level cycle over the particles, its correction from ``cycles`` grid cycles (module
         docstring). On entry z holds D^-1 r (as the PCG kernels of :mod:`wisph.ppe` leave it),
-        from which the pre-smoothing from zero, omega D^-1 r, is taken.
+        from which the pre-smoothing from zero, omega D^-1 r, is taken. The last kernel also adds the solve's
+        r . z and r . r into ``sums`` unless ``done[0]`` is set.
 
         Every level's r is zero between cycles (each cycle's last reader clears it), so that the restrictions
         can sum into it without a clearing pass of their own. ``launch`` stands for ``wp.launch`` (the PPE
@@ -514,23 +600,21 @@ class Multigrid:
             self._grid_cycle(cycle == self.cycles - 1, launch)
         launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
                                              z, omega, self.correction, int(len(levels) == 1), w], device=dev)
-        launch(_fine_postsmooth, dim=n, inputs=[pairs, a, diag, inv_diag, r, w, omega, z], device=dev)
+        launch_blocks(_fine_postsmooth, n, [pairs, a, diag, inv_diag, r, w, omega, done, z, sums], dev, launch)
 
     def _grid_cycle(self, last_cycle: bool, launch) -> None:
         """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the
         next cycle unless this is the last one."""
         dev, omega, levels = self.device, self.omega, self.levels
         for fine, coarse in zip(levels, levels[1:]):
-            launch(_grid_presmooth, dim=self.cells(fine), inputs=[fine, omega], device=dev)
-            launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
+            launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse, omega], device=dev)
         last = levels[-1]
         launch(_coarsest_solve, dim=[self.cells(last), self._lanes], inputs=[self._solve, last],
                block_dim=self._lanes, device=dev)
         for fine, coarse in zip(reversed(levels[:-1]), reversed(levels[1:])):
-            launch(_grid_prolong, dim=self.cells(fine), inputs=[fine, coarse, self.correction, int(coarse is last)],
-                   device=dev)
             clear = last_cycle or fine is not levels[0]
-            launch(_grid_postsmooth, dim=self.cells(fine), inputs=[fine, omega, int(clear)], device=dev)
+            launch(_grid_postsmooth, dim=self.cells(fine),
+                   inputs=[fine, coarse, omega, self.correction, int(clear), int(coarse is last)], device=dev)
 
     def describe(self) -> str:
         return " > ".join(f"{self.cells(level)} cells x {stencil}" for level, stencil in zip(self.levels, self.stencils))

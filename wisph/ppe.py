@@ -124,6 +124,14 @@ def _block_sum(value: wp.float64, lane: int, sums: wp.array(dtype=wp.float64), k
 
 
 @wp.func
+def residual_dots(r: wp.float64, z: wp.float64, lane: int, sums: wp.array(dtype=wp.float64)):
+    """sums[1] += r . z and sums[2] += r . r over the block, in whichever kernel forms the preconditioned residual
+    z (a row past the end, or of a solve that is done, passes zeros)."""
+    _block_sum(r * z, lane, sums, 1)
+    _block_sum(r * r, lane, sums, 2)
+
+
+@wp.func
 def _clear(sums: wp.array(dtype=wp.float64)):
     for k in range(SUMS):
         sums[k] = wp.float64(0.0)
@@ -134,7 +142,7 @@ def _clear_sums(sums: wp.array(dtype=wp.float64)):
     _clear(sums)
 
 
-def _launch_blocks(kernel, n: int, inputs, device, launch=wp.launch):
+def launch_blocks(kernel, n: int, inputs, device, launch=wp.launch):
     """A kernel that reduces over blocks of TILE rows (``block, lane = wp.tid()``): ceil(n / TILE) blocks."""
     return launch(kernel, dim=[(n + TILE - 1) // TILE, TILE], inputs=inputs, block_dim=TILE, device=device)
 
@@ -149,21 +157,27 @@ def _record(commands: list):
 @wp.kernel
 def _residual_start(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
                     inv_diag: wp.array(dtype=wp.float64), rhs: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64),
-                    row_type: wp.array(dtype=wp.int32), r: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64),
-                    p: wp.array(dtype=wp.float64), sums: wp.array(dtype=wp.float64)):
-    """r = rhs - K x (x zero on the rows that are not unknowns), z = p = D^-1 r, and sums[3] += b . b."""
+                    row_type: wp.array(dtype=wp.int32), dots: int, r: wp.array(dtype=wp.float64),
+                    z: wp.array(dtype=wp.float64), p: wp.array(dtype=wp.float64), sums: wp.array(dtype=wp.float64)):
+    """r = rhs - K x (x zero on the rows that are not unknowns), z = p = D^-1 r, and sums[3] += b . b; with
+    ``dots`` (z is the preconditioned residual: Jacobi) also r . z and r . r (:func:`residual_dots`)."""
     block, lane = wp.tid()
     i = block * TILE + lane
     bb = wp.float64(0.0)
+    ri = wp.float64(0.0)
+    zi = wp.float64(0.0)
     if i < x.shape[0]:
         if row_type[i] != UNKNOWN:
             x[i] = wp.float64(0.0)
         ri = rhs[i] - row_product(pairs, i, a, diag, x)
+        zi = ri * inv_diag[i]
         r[i] = ri
-        z[i] = ri * inv_diag[i]
-        p[i] = ri * inv_diag[i]
+        z[i] = zi
+        p[i] = zi
         bb = rhs[i] * rhs[i]
     _block_sum(bb, lane, sums, 3)
+    if dots == 1:
+        residual_dots(ri, zi, lane, sums)
 
 
 @wp.kernel
@@ -197,31 +211,25 @@ def _matvec(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp
 @wp.kernel
 def _step_solution(x: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64),
                    p: wp.array(dtype=wp.float64), ap: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64),
-                   rz: wp.array(dtype=wp.float64), sums: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32)):
-    """x += alpha p, r -= alpha Ap with alpha = r.z / p.Ap, and z = D^-1 r (the Jacobi preconditioner, and the
-    pre-smoothing of the V-cycle)."""
-    i = wp.tid()
-    if done[0] == 0 and sums[0] != wp.float64(0.0):
-        step = rz[0] / sums[0]
-        x[i] = x[i] + step * p[i]
-        ri = r[i] - step * ap[i]
-        r[i] = ri
-        z[i] = ri * inv_diag[i]
-
-
-@wp.kernel
-def _residual_dots(r: wp.array(dtype=wp.float64), z: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32),
+                   rz: wp.array(dtype=wp.float64), done: wp.array(dtype=wp.int32), dots: int,
                    sums: wp.array(dtype=wp.float64)):
-    """sums[1] += r . z and sums[2] += r . r."""
+    """x += alpha p, r -= alpha Ap with alpha = r.z / p.Ap, and z = D^-1 r (the Jacobi preconditioner, and the
+    pre-smoothing of the V-cycle); with ``dots`` (Jacobi: z is final) also r . z and r . r."""
     block, lane = wp.tid()
     i = block * TILE + lane
-    rz = wp.float64(0.0)
-    rr = wp.float64(0.0)
-    if i < r.shape[0] and done[0] == 0:
-        rz = r[i] * z[i]
-        rr = r[i] * r[i]
-    _block_sum(rz, lane, sums, 1)
-    _block_sum(rr, lane, sums, 2)
+    ri = wp.float64(0.0)
+    zi = wp.float64(0.0)
+    if i < x.shape[0] and done[0] == 0:
+        ri = r[i]
+        if sums[0] != wp.float64(0.0):
+            step = rz[0] / sums[0]
+            x[i] = x[i] + step * p[i]
+            ri = ri - step * ap[i]
+            r[i] = ri
+        zi = ri * inv_diag[i]
+        z[i] = zi
+    if dots == 1:
+        residual_dots(ri, zi, lane, sums)
 
 
 @wp.kernel
@@ -333,12 +341,13 @@ class PressureSolver:
         """r = rhs - K p, z = M r, the first direction, and the convergence flags."""
         nl, dev, n = self.neighbours, self.device, self.neighbours.n
         wp.launch(_clear_sums, dim=1, inputs=[self.sums], device=dev)
-        _launch_blocks(_residual_start, n, [nl.pairs, self.a, self.diag, self.inv_diag, self.rhs, p, self.row_type,
-                                            self.r, self.z, self.direction, self.sums], dev)
+        jacobi = int(self.multigrid is None)
+        launch_blocks(_residual_start, n, [nl.pairs, self.a, self.diag, self.inv_diag, self.rhs, p, self.row_type,
+                                            jacobi, self.r, self.z, self.direction, self.sums], dev)
         if self.multigrid is not None:
-            self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z)
+            self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, self._never_done,
+                                 self.sums)
             wp.copy(self.direction, self.z)
-        _launch_blocks(_residual_dots, n, [self.r, self.z, self._never_done, self.sums], dev)
         wp.launch(_check_start, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
                                                self.max_iterations, self.sums, self.done, self.iterations,
                                                self.running], device=dev)
@@ -346,13 +355,13 @@ class PressureSolver:
     def _iteration(self, p: wp.array, launch=wp.launch) -> None:
         """One PCG iteration; a no-op on the device once ``done`` is set. ``launch`` stands for ``wp.launch``."""
         nl, dev, n = self.neighbours, self.device, self.neighbours.n
-        _launch_blocks(_matvec, n, [nl.pairs, self.a, self.diag, self.direction, self.done, self.ap, self.sums], dev,
+        launch_blocks(_matvec, n, [nl.pairs, self.a, self.diag, self.direction, self.done, self.ap, self.sums], dev,
                        launch)
-        launch(_step_solution, dim=n, inputs=[p, self.r, self.z, self.direction, self.ap, self.inv_diag, self.rz,
-                                              self.sums, self.done], device=dev)
+        launch_blocks(_step_solution, n, [p, self.r, self.z, self.direction, self.ap, self.inv_diag, self.rz, self.done,
+                                           int(self.multigrid is None), self.sums], dev, launch)
         if self.multigrid is not None:
-            self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, launch)
-        _launch_blocks(_residual_dots, n, [self.r, self.z, self.done, self.sums], dev, launch)
+            self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, self.done, self.sums,
+                                 launch)
         launch(_finish_iteration, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
                                                  self.max_iterations, self.sums, self.beta, self.done,
                                                  self.iterations, self.running], device=dev)
@@ -360,14 +369,15 @@ class PressureSolver:
 
     def apply_matrix(self, v: wp.array, out: wp.array) -> None:
         """out = K v with the assembled matrix, by the kernel the solve uses (for analysis and tests)."""
-        _launch_blocks(_matvec, self.neighbours.n, [self.neighbours.pairs, self.a, self.diag, v, self._never_done,
+        launch_blocks(_matvec, self.neighbours.n, [self.neighbours.pairs, self.a, self.diag, v, self._never_done,
                                                     out, self._scratch], self.device)
 
     def apply_preconditioner(self, v: wp.array, out: wp.array) -> None:
         """out = M v, the preconditioner the solve uses: Jacobi, or the V-cycle (which starts from D^-1 v)."""
         wp.launch(_jacobi, dim=self.neighbours.n, inputs=[v, self.inv_diag, out], device=self.device)
         if self.multigrid is not None:
-            self.multigrid.apply(self.neighbours.pairs, self.a, self.diag, self.inv_diag, v, out)
+            self.multigrid.apply(self.neighbours.pairs, self.a, self.diag, self.inv_diag, v, out, self._never_done,
+                                 self._scratch)
 
     def _record_outcome(self) -> None:
         """Iterations, convergence flag, ||r||^2 and ||b||^2 into one array: one read-back per solve."""
