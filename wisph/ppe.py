@@ -13,7 +13,8 @@ one of three types:
   coupling at all), which is a zero-flux condition at the back of the wall.
 
 K P = -b with K = -lap is then symmetric positive definite wherever the fluid touches a free surface, and CG
-applies.
+applies. The solver's sweeps walk the neighbour list with a count per row of its own (:attr:`PressureSolver.pairs`):
+the identity rows have none, so the dry walls and the free surface cost no loads.
 
 The solve is warm-started from the previous pressure and stops when ||r|| <= tol ||b||. Convergence is
 tracked on the device (the iteration counter stops at the exact iteration that converged); see
@@ -74,17 +75,20 @@ def _row_types(pairs: Pairs, kind: wp.array(dtype=wp.int32), free_surface: wp.ar
 @wp.kernel
 def _assemble(pairs: Pairs, x: wp.array(dtype=wp.vec3), row_type: wp.array(dtype=wp.int32), coefficient: float,
               eta2: float, b: wp.array(dtype=wp.float64), a: wp.array(dtype=wp.float32),
-              diag: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), rhs: wp.array(dtype=wp.float64)):
+              diag: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), rhs: wp.array(dtype=wp.float64),
+              entries: wp.array(dtype=wp.int32)):
+    """a_ij, the diagonal and the right side of row i; ``entries`` counts the row's slots of a (all its
+    neighbours for an unknown, none for an identity row)."""
     i = wp.tid()
     n = pairs.count.shape[0]
     xi = x[i]
     if row_type[i] != UNKNOWN:
-        for k in range(pairs.count[i]):
-            a[k * n + i] = 0.0
+        entries[i] = 0
         diag[i] = wp.float64(1.0)
         inv_diag[i] = wp.float64(1.0)
         rhs[i] = wp.float64(0.0)
         return
+    entries[i] = pairs.count[i]
     d = wp.float64(0.0)
     for k in range(pairs.count[i]):
         slot = k * n + i
@@ -101,7 +105,8 @@ def _assemble(pairs: Pairs, x: wp.array(dtype=wp.vec3), row_type: wp.array(dtype
 @wp.func
 def row_product(pairs: Pairs, i: int, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
                 v: wp.array(dtype=wp.float64)) -> wp.float64:
-    """(K v)_i = diag_i v_i - sum_j a_ij v_j (also the finest level of :mod:`wisph.multigrid`)."""
+    """(K v)_i = diag_i v_i - sum_j a_ij v_j (also the finest level of :mod:`wisph.multigrid`), over the rows of
+    :attr:`PressureSolver.pairs` (an identity row has no entries)."""
     n = pairs.count.shape[0]
     s = diag[i] * v[i]
     for k in range(pairs.count[i]):
@@ -313,6 +318,8 @@ class PressureSolver:
         n = neighbours.n
         new = lambda dtype=wp.float64: wp.zeros(n, dtype=dtype, device=self.device)  # noqa: E731
         self.row_type = new(wp.int32)
+        self._entries = new(wp.int32)
+        self.pairs = None  # the neighbour list with the matrix's row counts (set by assemble)
         self.diag, self.inv_diag, self.rhs = new(), new(), new()
         self.r, self.z, self.direction, self.ap = new(), new(), new(), new()
         scalar = lambda dtype=wp.float64: wp.zeros(1, dtype=dtype, device=self.device)  # noqa: E731
@@ -333,19 +340,22 @@ class PressureSolver:
         wp.launch(_row_types, dim=nl.n, inputs=[nl.pairs, kind, free_surface, self.row_type], device=self.device)
         wp.launch(_assemble, dim=nl.n,
                   inputs=[nl.pairs, x, self.row_type, self.coefficient, self.eta2, b, self.a, self.diag, self.inv_diag,
-                          self.rhs], device=self.device)
+                          self.rhs, self._entries], device=self.device)
+        self.pairs = Pairs()
+        self.pairs.count, self.pairs.index = self._entries, nl.index
+        self.pairs.w, self.pairs.dwdr_over_r = nl.w, nl.dwdr_over_r
         if self.multigrid is not None:
-            self.multigrid.build(nl.pairs, self.a, self.diag, x, self.row_type)
+            self.multigrid.build(self.pairs, self.a, self.diag, x, self.row_type)
 
     def _start(self, p: wp.array) -> None:
         """r = rhs - K p, z = M r, the first direction, and the convergence flags."""
-        nl, dev, n = self.neighbours, self.device, self.neighbours.n
+        dev, n = self.device, self.neighbours.n
         wp.launch(_clear_sums, dim=1, inputs=[self.sums], device=dev)
         jacobi = int(self.multigrid is None)
-        launch_blocks(_residual_start, n, [nl.pairs, self.a, self.diag, self.inv_diag, self.rhs, p, self.row_type,
+        launch_blocks(_residual_start, n, [self.pairs, self.a, self.diag, self.inv_diag, self.rhs, p, self.row_type,
                                             jacobi, self.r, self.z, self.direction, self.sums], dev)
         if self.multigrid is not None:
-            self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, self._never_done,
+            self.multigrid.apply(self.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, self._never_done,
                                  self.sums)
             wp.copy(self.direction, self.z)
         wp.launch(_check_start, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
@@ -354,13 +364,13 @@ class PressureSolver:
 
     def _iteration(self, p: wp.array, launch=wp.launch) -> None:
         """One PCG iteration; a no-op on the device once ``done`` is set. ``launch`` stands for ``wp.launch``."""
-        nl, dev, n = self.neighbours, self.device, self.neighbours.n
-        launch_blocks(_matvec, n, [nl.pairs, self.a, self.diag, self.direction, self.done, self.ap, self.sums], dev,
+        dev, n = self.device, self.neighbours.n
+        launch_blocks(_matvec, n, [self.pairs, self.a, self.diag, self.direction, self.done, self.ap, self.sums], dev,
                        launch)
         launch_blocks(_step_solution, n, [p, self.r, self.z, self.direction, self.ap, self.inv_diag, self.rz, self.done,
                                            int(self.multigrid is None), self.sums], dev, launch)
         if self.multigrid is not None:
-            self.multigrid.apply(nl.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, self.done, self.sums,
+            self.multigrid.apply(self.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, self.done, self.sums,
                                  launch)
         launch(_finish_iteration, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
                                                  self.max_iterations, self.sums, self.beta, self.done,
@@ -369,14 +379,14 @@ class PressureSolver:
 
     def apply_matrix(self, v: wp.array, out: wp.array) -> None:
         """out = K v with the assembled matrix, by the kernel the solve uses (for analysis and tests)."""
-        launch_blocks(_matvec, self.neighbours.n, [self.neighbours.pairs, self.a, self.diag, v, self._never_done,
+        launch_blocks(_matvec, self.neighbours.n, [self.pairs, self.a, self.diag, v, self._never_done,
                                                     out, self._scratch], self.device)
 
     def apply_preconditioner(self, v: wp.array, out: wp.array) -> None:
         """out = M v, the preconditioner the solve uses: Jacobi, or the V-cycle (which starts from D^-1 v)."""
         wp.launch(_jacobi, dim=self.neighbours.n, inputs=[v, self.inv_diag, out], device=self.device)
         if self.multigrid is not None:
-            self.multigrid.apply(self.neighbours.pairs, self.a, self.diag, self.inv_diag, v, out, self._never_done,
+            self.multigrid.apply(self.pairs, self.a, self.diag, self.inv_diag, v, out, self._never_done,
                                  self._scratch)
 
     def _record_outcome(self) -> None:
