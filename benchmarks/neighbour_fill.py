@@ -9,8 +9,11 @@ The evidence behind benchmarks/RESULTS.md (2026-12-15) for what the list costs, 
    vector, and the loop unrolled by 8, against its floor (8 bytes per pair, 24 per row, at 2.9 TB/s).
 3. with ``--at T``: the scene advanced to T seconds, then the fill there as it is, against: the query counting
    only; the row stored as the index alone (no W, no dW/dr); the row kept in a local buffer and stored after
-   the query, so that a warp's lanes store slot k together (coalesced); and the query over a hash grid of half
-   the cell width (5^3 cells of (R/2)^3, 15.6 R^3 searched, against 3^3 of R^3, 27 R^3). Median of 20.
+   the query, so that a warp's lanes store slot k together (coalesced); the query over a hash grid of half
+   the cell width (5^3 cells of (R/2)^3, 15.6 R^3 searched, against 3^3 of R^3, 27 R^3); and a sorted cell
+   list of width R/2 walked as runs along x: for each of the 5 x 5 rows of cells (y, z) that the ball
+   reaches, the cells its chord covers, one contiguous range of the sorted particles (about 11 R^3 searched,
+   25 ranges instead of 27 cells). Median of 20; the cell list's build (count, scan, sort) timed apart.
 4. with ``--reorder`` (and ``--at T``): ms per step and fill time against how often the particle arrays are
    reordered by cell (``reorder_every``), median of 40 steps each.
 
@@ -127,6 +130,91 @@ def fill_buffered(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, 
 
 
 @wp.kernel
+def cell_keys(x: wp.array(dtype=wp.vec3), lo: wp.vec3, inverse_width: float, dims: wp.vec3i,
+              keys: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)):
+    """Each particle's cell (x fastest), its id for the sort, and the cells' particle counts."""
+    i = wp.tid()
+    q = (x[i] - lo) * inverse_width
+    c = wp.vec3i(wp.clamp(int(q[0]), 0, dims[0] - 1), wp.clamp(int(q[1]), 0, dims[1] - 1),
+                 wp.clamp(int(q[2]), 0, dims[2] - 1))
+    key = (c[2] * dims[1] + c[1]) * dims[0] + c[0]
+    keys[i] = key
+    ids[i] = i
+    wp.atomic_add(counts, key, 1)
+
+
+@wp.kernel
+def fill_runs(x: wp.array(dtype=wp.vec3), lo: wp.vec3, width: float, dims: wp.vec3i, start: wp.array(dtype=wp.int32),
+              sorted_ids: wp.array(dtype=wp.int32), k: KernelParams, capacity: int, count: wp.array(dtype=wp.int32),
+              index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), dwdr_over_r: wp.array(dtype=wp.float32),
+              max_count: wp.array(dtype=wp.int32)):
+    """The fill over the cell list: per row of cells (y, z) within the ball, one contiguous range of particles
+    (start[c] = particles in cells before c), the cells its chord covers along x."""
+    i = wp.tid()
+    n = x.shape[0]
+    xi = x[i]
+    q = (xi - lo) * (1.0 / width)  # as cell_keys rounds it
+    cy = wp.clamp(int(q[1]), 0, dims[1] - 1)
+    cz = wp.clamp(int(q[2]), 0, dims[2] - 1)
+    R = k.radius * (1.0 + 1.0e-4)  # a margin for the rounding of the cells' bounds: more candidates, none missed
+    reach = int(wp.ceil(R / width))
+    c = int(0)
+    for oz in range(-reach, reach + 1):
+        z = cz + oz
+        if z >= 0 and z < dims[2]:
+            gz = wp.max(0.0, wp.max(float(z) - q[2], q[2] - float(z + 1))) * width
+            for oy in range(-reach, reach + 1):
+                y = cy + oy
+                if y >= 0 and y < dims[1]:
+                    gy = wp.max(0.0, wp.max(float(y) - q[1], q[1] - float(y + 1))) * width
+                    rest = R * R - gy * gy - gz * gz
+                    if rest > 0.0:
+                        chord = wp.sqrt(rest) / width
+                        x0 = wp.clamp(int(q[0] - chord), 0, dims[0] - 1)
+                        x1 = wp.clamp(int(q[0] + chord), 0, dims[0] - 1)
+                        row = (z * dims[1] + y) * dims[0]
+                        for s in range(start[row + x0], start[row + x1 + 1]):
+                            j = sorted_ids[s]
+                            if j != i:
+                                r = wp.length(xi - x[j])
+                                if r < k.radius:
+                                    if c < capacity:
+                                        slot = c * n + i
+                                        index[slot] = j
+                                        w[slot] = kernel_w(r, k)
+                                        dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
+                                    c += 1
+    count[i] = wp.min(c, capacity)
+    wp.atomic_max(max_count, 0, c)
+
+
+class CellRuns:
+    """The sorted cell list of width R / 2 over the particles' bounding box, for :func:`fill_runs`."""
+
+    def __init__(self, x: wp.array, radius: float, device):
+        points = x.numpy()
+        self.width = 0.5 * radius
+        self.lo = wp.vec3(*(points.min(axis=0) - radius))
+        extent = points.max(axis=0) + radius - points.min(axis=0) + radius
+        self.dims = wp.vec3i(*[int(np.ceil(e / self.width)) + 1 for e in extent])
+        cells = self.dims[0] * self.dims[1] * self.dims[2]
+        n = x.shape[0]
+        self.device = device
+        self.keys = wp.zeros(2 * n, dtype=wp.int32, device=device)
+        self.ids = wp.zeros(2 * n, dtype=wp.int32, device=device)
+        self.counts = wp.zeros(cells + 1, dtype=wp.int32, device=device)
+        self.start = wp.zeros(cells + 1, dtype=wp.int32, device=device)
+
+    def build(self, x: wp.array) -> None:
+        n = x.shape[0]
+        self.counts.zero_()
+        wp.launch(cell_keys, dim=n, inputs=[x, self.lo, 1.0 / self.width, self.dims, self.keys, self.ids, self.counts],
+                  device=self.device)
+        wp.utils.array_scan(self.counts, self.start, inclusive=False)
+        wp.utils.radix_sort_pairs(self.keys, self.ids, n)
+
+
+@wp.kernel
 def sweep64(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
             v: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
     """The library's sweep (wisph.ppe.row_product)."""
@@ -195,11 +283,19 @@ def fill_variants(sim) -> None:
         times[label] = fill(kernel, grid)
         got_count, got = rows()
         assert (got_count == count).all() and (got == reference).all(), label
+    runs = CellRuns(x, nl.kernel.radius, device)
+    runs.build(x)
+    run_inputs = [x, runs.lo, runs.width, runs.dims, runs.start, runs.ids, nl.params, nl.capacity, nl.count, nl.index,
+                  nl.w, nl.dwdr_over_r, nl._max_count]
+    times["cell runs"] = warm_timed(device, lambda: wp.launch(fill_runs, dim=nl.n, inputs=run_inputs, device=device))
+    got_count, got = rows()
+    assert (got_count == count).all() and (got == reference).all(), "cell runs"
+    t_runs = warm_timed(device, lambda: runs.build(x))
     t_half_grid = warm_timed(device, lambda: half.build(x, 0.5 * nl.kernel.radius))
     t_grid = warm_timed(device, lambda: nl.grid.build(x, nl.kernel.radius))
     print(f"t = {sim.time:.3f} s, {nl.n} particles, {count.mean():.1f} neighbours: fill now {t_now:.3f} ms; "
           f"query and count only {t_count:.3f}; " + "; ".join(f"{k} {v:.3f}" for k, v in times.items())
-          + f"; hash grid build {t_grid:.3f}, half-width {t_half_grid:.3f}", flush=True)
+          + f"; hash grid build {t_grid:.3f}, half-width {t_half_grid:.3f}, cell runs {t_runs:.3f}", flush=True)
     nl.build(x)
 
 
