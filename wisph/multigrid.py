@@ -77,7 +77,7 @@ import numpy as np
 import warp as wp
 
 from .neighbours import Pairs
-from .ppe import TILE, launch_blocks, residual_dots, row_product
+from .ppe import TILE, launch_blocks, residual_dots, smoother_row_product
 
 wp.set_module_options({"enable_backward": False})
 
@@ -290,14 +290,14 @@ def _cycle_matrices(fine: Level, coarse: Level):
 # ---- the V-cycle ------------------------------------------------------------------------------------------
 
 @wp.kernel
-def _fine_restrict(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
-                   r: wp.array(dtype=wp.float64), jacobi: wp.array(dtype=wp.float64), omega: wp.float64,
-                   aggregate: wp.array(dtype=wp.int32), coarse: Level):
-    """The residual after pre-smoothing from zero, r - K (omega D^-1 r), summed into the aggregates."""
+def _fine_restrict(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp.float64,
+                   diag: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64), jacobi: wp.array(dtype=wp.float64),
+                   omega: wp.float64, aggregate: wp.array(dtype=wp.int32), coarse: Level):
+    """The residual after pre-smoothing from zero, r - K~ (omega D^-1 r), summed into the aggregates."""
     i = wp.tid()
     I = aggregate[i]
     if I >= 0:
-        wp.atomic_add(coarse.r, I, r[i] - omega * row_product(pairs, i, a, diag, jacobi))
+        wp.atomic_add(coarse.r, I, r[i] - omega * smoother_row_product(pairs, i, a_half, scale, diag, jacobi))
 
 
 @wp.kernel
@@ -320,17 +320,17 @@ def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: in
 
 
 @wp.kernel
-def _fine_postsmooth(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
-                     inv_diag: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64), w: wp.array(dtype=wp.float64),
-                     omega: wp.float64, done: wp.array(dtype=wp.int32), z: wp.array(dtype=wp.float64),
-                     sums: wp.array(dtype=wp.float64)):
-    """z = w + omega D^-1 (r - K w), and the solve's r . z and r . r (:func:`wisph.ppe.residual_dots`)."""
+def _fine_postsmooth(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp.float64,
+                     diag: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64),
+                     w: wp.array(dtype=wp.float64), omega: wp.float64, done: wp.array(dtype=wp.int32),
+                     z: wp.array(dtype=wp.float64), sums: wp.array(dtype=wp.float64)):
+    """z = w + omega D^-1 (r - K~ w), and the solve's r . z and r . r (:func:`wisph.ppe.residual_dots`)."""
     block, lane = wp.tid()
     i = block * TILE + lane
     ri = wp.float64(0.0)
     zi = wp.float64(0.0)
     if i < r.shape[0]:
-        zi = w[i] + omega * inv_diag[i] * (r[i] - row_product(pairs, i, a, diag, w))
+        zi = w[i] + omega * inv_diag[i] * (r[i] - smoother_row_product(pairs, i, a_half, scale, diag, w))
         z[i] = zi
         if done[0] == 0:
             ri = r[i]
@@ -580,19 +580,20 @@ class Multigrid:
                       inputs=[last, self._step, source, target, wp.float64(keep), wp.float64(scale)], device=dev)
             source, target = target, source
 
-    def apply(self, pairs: Pairs, a: wp.array, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array,
+    def apply(self, pairs: Pairs, smoother: tuple, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array,
               done: wp.array, sums: wp.array, launch=wp.launch) -> None:
         """z = M r: the two-level cycle over the particles, its correction from ``cycles`` grid cycles (module
-        docstring). On entry z holds D^-1 r (as the PCG kernels of :mod:`wisph.ppe` leave it),
-        from which the pre-smoothing from zero, omega D^-1 r, is taken. The last kernel also adds the solve's
-        r . z and r . r into ``sums`` unless ``done[0]`` is set.
+        docstring). ``smoother`` is (a_half, scale), the fine couplings the smoothing uses
+        (:func:`wisph.ppe.smoother_row_product`). On entry z holds D^-1 r (as the PCG kernels of :mod:`wisph.ppe`
+        leave it), from which the pre-smoothing from zero, omega D^-1 r, is taken. The last kernel also adds the
+        solve's r . z and r . r into ``sums`` unless ``done[0]`` is set.
 
         Every level's r is zero between cycles (each cycle's last reader clears it), so that the restrictions
         can sum into it without a clearing pass of their own. ``launch`` stands for ``wp.launch`` (the PPE
         solver passes a recorder)."""
         dev, n, omega, w = self.device, pairs.count.shape[0], self.omega, self._w
         levels = self.levels
-        launch(_fine_restrict, dim=n, inputs=[pairs, a, diag, r, z, omega, self.aggregate, levels[0]], device=dev)
+        launch(_fine_restrict, dim=n, inputs=[pairs, *smoother, diag, r, z, omega, self.aggregate, levels[0]], device=dev)
         for cycle in range(self.cycles):
             if cycle > 0:
                 launch(_grid_next_cycle, dim=self.cells(levels[0]),
@@ -600,7 +601,7 @@ class Multigrid:
             self._grid_cycle(cycle == self.cycles - 1, launch)
         launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
                                              z, omega, self.correction, int(len(levels) == 1), w], device=dev)
-        launch_blocks(_fine_postsmooth, n, [pairs, a, diag, inv_diag, r, w, omega, done, z, sums], dev, launch)
+        launch_blocks(_fine_postsmooth, n, [pairs, *smoother, diag, inv_diag, r, w, omega, done, z, sums], dev, launch)
 
     def _grid_cycle(self, last_cycle: bool, launch) -> None:
         """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the

@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import warp as wp
 
 from .neighbours import NeighbourList, Pairs
@@ -76,9 +77,10 @@ def _row_types(pairs: Pairs, kind: wp.array(dtype=wp.int32), free_surface: wp.ar
 def _assemble(pairs: Pairs, x: wp.array(dtype=wp.vec3), row_type: wp.array(dtype=wp.int32), coefficient: float,
               eta2: float, b: wp.array(dtype=wp.float64), a: wp.array(dtype=wp.float32),
               diag: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), rhs: wp.array(dtype=wp.float64),
-              entries: wp.array(dtype=wp.int32)):
+              entries: wp.array(dtype=wp.int32), inverse_scale: float, a_half: wp.array(dtype=wp.float16)):
     """a_ij, the diagonal and the right side of row i; ``entries`` counts the row's slots of a (all its
-    neighbours for an unknown, none for an identity row)."""
+    neighbours for an unknown, none for an identity row); ``a_half`` is a_ij * inverse_scale in float16, the
+    couplings the multigrid's fine smoothing uses."""
     i = wp.tid()
     n = pairs.count.shape[0]
     xi = x[i]
@@ -96,23 +98,39 @@ def _assemble(pairs: Pairs, x: wp.array(dtype=wp.vec3), row_type: wp.array(dtype
         aij = -coefficient * laplacian_weight(pairs, slot, xi - x[j], eta2)
         if row_type[j] != INACTIVE:
             d += wp.float64(aij)
-        a[slot] = wp.where(row_type[j] == UNKNOWN, aij, 0.0)
+        aij = wp.where(row_type[j] == UNKNOWN, aij, 0.0)
+        a[slot] = aij
+        a_half[slot] = wp.float16(aij * inverse_scale)
     diag[i] = d
     inv_diag[i] = wp.where(d > wp.float64(0.0), wp.float64(1.0) / d, wp.float64(1.0))
     rhs[i] = -b[i]
 
 
 @wp.func
-def row_product(pairs: Pairs, i: int, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
-                v: wp.array(dtype=wp.float64)) -> wp.float64:
-    """(K v)_i = diag_i v_i - sum_j a_ij v_j (also the finest level of :mod:`wisph.multigrid`), over the rows of
-    :attr:`PressureSolver.pairs` (an identity row has no entries)."""
+def _coupling_sum(pairs: Pairs, i: int, a: wp.array(dtype=Any), v: wp.array(dtype=wp.float64)) -> wp.float64:
+    """sum_j a_ij v_j over row i's entries."""
     n = pairs.count.shape[0]
-    s = diag[i] * v[i]
+    s = wp.float64(0.0)
     for k in range(pairs.count[i]):
         slot = k * n + i
-        s -= wp.float64(a[slot]) * v[pairs.index[slot]]
+        s += wp.float64(a[slot]) * v[pairs.index[slot]]
     return s
+
+
+@wp.func
+def row_product(pairs: Pairs, i: int, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
+                v: wp.array(dtype=wp.float64)) -> wp.float64:
+    """(K v)_i = diag_i v_i - sum_j a_ij v_j, over the rows of :attr:`PressureSolver.pairs` (an identity row has
+    no entries)."""
+    return diag[i] * v[i] - _coupling_sum(pairs, i, a, v)
+
+
+@wp.func
+def smoother_row_product(pairs: Pairs, i: int, a_half: wp.array(dtype=wp.float16), scale: wp.float64,
+                         diag: wp.array(dtype=wp.float64), v: wp.array(dtype=wp.float64)) -> wp.float64:
+    """(K~ v)_i, K~ being K with its couplings rounded to float16 (a_ij = scale * a_half_ij): the matrix of the
+    finest level of :mod:`wisph.multigrid`'s smoothing, 6 bytes per pair read instead of 8."""
+    return diag[i] * v[i] - scale * _coupling_sum(pairs, i, a_half, v)
 
 
 TILE = 256  # rows per block of the kernels that also reduce (block sum, then one atomic add per block)
@@ -329,7 +347,10 @@ class PressureSolver:
         self._outcome = wp.zeros(4, dtype=wp.float64, device=self.device)
         # a "done" flag left at 0 (the start's sums, apply_matrix) and apply_matrix's own sums
         self._never_done, self._scratch = scalar(wp.int32), wp.zeros(SUMS, dtype=wp.float64, device=self.device)
-        self.a = None
+        self.a = self.a_half = None
+        # a bound on a_ij (coefficient * max |dW/dr| / r), so that the float16 couplings lie in [0, 1]
+        r = np.linspace(0.0, neighbours.kernel.radius, 4097)[1:]
+        self.coupling_scale = self.coefficient * float(np.max(np.abs(neighbours.kernel.dwdr(r) / r)))
         self._graphs = {}  # captured solves (graph) or recorded iterations (device_loop), by the addresses they use
 
     def assemble(self, x: wp.array, kind: wp.array, free_surface: wp.array, b: wp.array) -> None:
@@ -337,15 +358,20 @@ class PressureSolver:
         nl = self.neighbours
         if self.a is None or self.a.shape[0] != nl.index.shape[0]:
             self.a = wp.zeros(nl.index.shape[0], dtype=wp.float32, device=self.device)
+            self.a_half = wp.zeros(nl.index.shape[0], dtype=wp.float16, device=self.device)
         wp.launch(_row_types, dim=nl.n, inputs=[nl.pairs, kind, free_surface, self.row_type], device=self.device)
         wp.launch(_assemble, dim=nl.n,
                   inputs=[nl.pairs, x, self.row_type, self.coefficient, self.eta2, b, self.a, self.diag, self.inv_diag,
-                          self.rhs, self._entries], device=self.device)
+                          self.rhs, self._entries, 1.0 / self.coupling_scale, self.a_half], device=self.device)
         self.pairs = Pairs()
         self.pairs.count, self.pairs.index = self._entries, nl.index
         self.pairs.w, self.pairs.dwdr_over_r = nl.w, nl.dwdr_over_r
         if self.multigrid is not None:
             self.multigrid.build(self.pairs, self.a, self.diag, x, self.row_type)
+
+    def _smoother(self) -> tuple:
+        """The fine smoothing's couplings: float16 a_ij / scale, and the scale."""
+        return self.a_half, wp.float64(self.coupling_scale)
 
     def _start(self, p: wp.array) -> None:
         """r = rhs - K p, z = M r, the first direction, and the convergence flags."""
@@ -355,7 +381,7 @@ class PressureSolver:
         launch_blocks(_residual_start, n, [self.pairs, self.a, self.diag, self.inv_diag, self.rhs, p, self.row_type,
                                             jacobi, self.r, self.z, self.direction, self.sums], dev)
         if self.multigrid is not None:
-            self.multigrid.apply(self.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, self._never_done,
+            self.multigrid.apply(self.pairs, self._smoother(), self.diag, self.inv_diag, self.r, self.z, self._never_done,
                                  self.sums)
             wp.copy(self.direction, self.z)
         wp.launch(_check_start, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
@@ -370,7 +396,7 @@ class PressureSolver:
         launch_blocks(_step_solution, n, [p, self.r, self.z, self.direction, self.ap, self.inv_diag, self.rz, self.done,
                                            int(self.multigrid is None), self.sums], dev, launch)
         if self.multigrid is not None:
-            self.multigrid.apply(self.pairs, self.a, self.diag, self.inv_diag, self.r, self.z, self.done, self.sums,
+            self.multigrid.apply(self.pairs, self._smoother(), self.diag, self.inv_diag, self.r, self.z, self.done, self.sums,
                                  launch)
         launch(_finish_iteration, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
                                                  self.max_iterations, self.sums, self.beta, self.done,
@@ -386,7 +412,7 @@ class PressureSolver:
         """out = M v, the preconditioner the solve uses: Jacobi, or the V-cycle (which starts from D^-1 v)."""
         wp.launch(_jacobi, dim=self.neighbours.n, inputs=[v, self.inv_diag, out], device=self.device)
         if self.multigrid is not None:
-            self.multigrid.apply(self.pairs, self.a, self.diag, self.inv_diag, v, out, self._never_done,
+            self.multigrid.apply(self.pairs, self._smoother(), self.diag, self.inv_diag, v, out, self._never_done,
                                  self._scratch)
 
     def _record_outcome(self) -> None:
