@@ -65,7 +65,7 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
     # CG needs M symmetric positive definite (wisph.multigrid gives the argument). Checked on the assembled PPE
     # of a 2D dam break after 10 steps, restricted to the unknown rows: M and K built column by column; M must
     # be symmetric to round-off (1e-12 relative) and K^1/2 M K^1/2 positive definite. Its condition number
-    # bounds CG's convergence rate, and the defaults (omega = 0.9, over-correction c = 1.5, two grid cycles) must
+    # bounds CG's convergence rate, and the defaults (omega = 0.9, over-correction c = 1.5, three grid cycles) must
     # give a smaller one than the textbook cycle (omega = 2/3, c = 1, one cycle) on the same matrix.
     scene = load_scene("dambreak_2d", {"particles.spacing": 0.146 / 6})
     run = Simulation(scene, device="cpu")
@@ -113,20 +113,24 @@ def test_a_step_whose_neighbour_list_lacked_slots_is_repeated():
     assert np.abs(x[0] - x[1]).max() < 1e-6 * scene.d0
 
 
-def test_two_weighted_grid_cycles_stay_positive_semi_definite_past_two():
+def test_weighted_grid_cycles_stay_positive_semi_definite_past_two():
     # Two plain grid cycles solve K_1 y = r_1 with (1 - (1 - t)^2) / t on an eigenvalue t of V K_1, negative past
-    # t = 2; measured t reaches 2.03 on kleefsman_3d at d0 = 0.01 m (wisph.multigrid). The weighted cycles must
-    # keep 1 - (1 - tau_1 t)(1 - tau_2 t) >= 0 up to low + high = 2.8, and stay a better solve than one cycle
-    # (a smaller error factor) over the measured spectrum [0.3, 2.03].
-    from wisph.multigrid import cycle_weights
+    # t = 2; measured t reaches 2.03 on kleefsman_3d at d0 = 0.01 m (wisph.multigrid). Two weighted cycles must
+    # keep 1 - (1 - tau_1 t)(1 - tau_2 t) >= 0 up to low + high = 2.8, three (the default) for every t >= 0
+    # (checked up to 20, far past any spectrum: D^-1 K <= 2 on every grid), and each must be a better solve than
+    # one cycle (a smaller error factor) over the measured spectrum [0.3, 2.03].
+    import inspect
 
-    tau = cycle_weights(2, 0.3, 2.5)
-    t = np.linspace(0.0, 2.8, 2801)
-    error = (1.0 - tau[0] * t) * (1.0 - tau[1] * t)
-    assert error.max() <= 1.0 + 1e-12
+    from wisph.multigrid import Multigrid, cycle_weights
+
+    t = np.linspace(0.0, 20.0, 20001)
     measured = (t >= 0.3) & (t <= 2.03)
-    assert np.abs(error[measured]).max() < np.abs(1.0 - t[measured]).max()
+    for cycles, safe in ((2, 2.8), (3, 20.0)):
+        error = np.prod([1.0 - tau * t for tau in cycle_weights(cycles, 0.3, 2.5)], axis=0)
+        assert error[t <= safe].max() <= 1.0 + 1e-12
+        assert np.abs(error[measured]).max() < np.abs(1.0 - t[measured]).max()
     assert cycle_weights(1, 0.3, 2.5) == [1.0]
+    assert inspect.signature(Multigrid).parameters["cycles"].default == 3
 
 
 def _grid_matrix(level, off, diag):

@@ -42,8 +42,8 @@ M is symmetric and positive definite, so CG applies:
   t of V K_1 keeps prod_k (1 - tau_k t) <= 1. With over-correction on every grid V K_1 is not bounded by 2:
   measured on kleefsman_3d, t lies in [0.39, 1.80] at d0 = 0.02 m and in [0.30, 2.03] at d0 = 0.01 m, where
   two plain cycles (tau = 1, safe up to t = 2) would make M indefinite. The weights are the Chebyshev ones
-  for [``cycle_low``, ``cycle_high``] = [0.3, 2.5], safe up to t = 2.8, and take as many iterations as plain
-  cycles where those are safe.
+  for [``cycle_low``, ``cycle_high``] = [0.3, 2.5]: two of them are safe up to t = 2.8, and an odd number
+  (three, the default) for every t >= 0, the product then falling below -1 past the interval, not above 1.
 - Every level's matrix is a weakly diagonally dominant M-matrix, so the eigenvalues of D^-1 K lie in (0, 2]
   and damped Jacobi contracts for ``omega`` < 1; the Chebyshev solve is positive definite for any
   ``coarsest_low`` in (0, 2) (:func:`chebyshev_coefficients`).
@@ -56,15 +56,17 @@ Why these choices:
   the low end of the spectrum of M K; past c = 2 a two-level cycle with an exact coarse solve would no longer
   contract, which bounds the allowed range.
 - The grid cycles are where the rest of the error lies: with the first grid solved exactly, CG needs 8
-  iterations on the case below instead of 16. Two cycles cost two passes over the grids, which are cheap in
-  bytes next to the particles' passes (a grid cell stands for 2^d particles).
+  iterations on the case below instead of 16. Each cycle is one pass over the grids, cheap in bytes next to the
+  particles' three passes of an iteration (a grid cell stands for 2^d particles). At d0 = 0.01 m (the first
+  three steps of kleefsman_3d_fine, on the CPU) 2, 3, 4 and 6 cycles take 14.0, 10.3, 9.0 and 8.3 iterations
+  per step; three is the default, past which a cycle saves less than it costs.
 - Chebyshev on the coarsest grid reduces its smoothest error far faster than Jacobi for the same number of
   sweeps: with 16 damped-Jacobi sweeps there, two cycles took 15 iterations at d0 = 0.014 m, with 16
   Chebyshev steps 13.
 
 Measured on kleefsman_3d at d0 = 0.02 m (147 244 particles, cutoff 2h, a step at t = 0.01 s, tolerance 1e-6):
 omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16; two weighted grid
-cycles with the Chebyshev coarsest solve take 11. See benchmarks/RESULTS.md for the sweeps. On the GPU the sums into
+cycles with the Chebyshev coarsest solve take 11, three 8.75 (the first four steps). See benchmarks/RESULTS.md for the sweeps. On the GPU the sums into
 coarse cells use atomics, so their order, and the last bits of M, vary from run to run (see the README on
 reproducibility).
 """
@@ -486,7 +488,7 @@ class Multigrid:
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
                  omega: float = 0.9, coarsest: int = 200, coarsest_sweeps: int = 16, correction: float = 1.5,
-                 cycles: int = 2, coarsest_low: float = 0.02, cycle_low: float = 0.3, cycle_high: float = 2.5):
+                 cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.3, cycle_high: float = 2.5):
         self.device = wp.get_device(device)
         self.omega = wp.float64(omega)
         self.correction = wp.float64(correction)
