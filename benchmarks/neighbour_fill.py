@@ -2,22 +2,25 @@
 
 The evidence behind benchmarks/RESULTS.md (2026-12-15) for what the list costs, and what did not help:
 
-1. at the initial state: the hash-grid build; ``wisph.neighbours._fill_list`` as it is; the same with the
-   largest-count atomic only on overflow, or once per block of 256 (a tile maximum); the query counting
-   neighbours only (no stores). Milliseconds per launch, median of 20.
+1. at the initial state: the hash-grid build; the library's fill (``NeighbourList._fill``: the query storing
+   each row's indices, ``wisph.neighbours._fill_list``, then W and (dW/dr)/r in a pass of their own); its query
+   with the largest-count atomic only on overflow, or once per block of 256 (a tile maximum); the query
+   counting neighbours only (no stores). Milliseconds, median of 20.
 2. a sweep sum_j a_ij v_j over the list (as ``wisph.ppe.row_product``) with a float64 vector, a float32
    vector, and the loop unrolled by 8, against its floor (8 bytes per pair, 24 per row, at 2.9 TB/s).
-3. with ``--at T``: the scene advanced to T seconds, then the fill there as it is, against: the query counting
-   only; the row stored as the index alone (no W, no dW/dr); the row kept in a local buffer and stored after
-   the query, so that a warp's lanes store slot k together (coalesced); the query over a hash grid of half
-   the cell width (5^3 cells of (R/2)^3, 15.6 R^3 searched, against 3^3 of R^3, 27 R^3); and a sorted cell
-   list of width R/2 walked as runs along x: for each of the 5 x 5 rows of cells (y, z) that the ball
-   reaches, the cells its chord covers, one contiguous range of the sorted particles (about 11 R^3 searched,
-   25 ranges instead of 27 cells). Median of 20; the cell list's build (count, scan, sort) timed apart.
+3. with ``--at T``: the scene advanced to T seconds, then the library's fill there and its query alone,
+   against: the query counting only; the fill as it was until 2026-12-15, W and dW/dr stored during the
+   query as each lane finds a neighbour; that row kept in a local buffer and stored after the query, so that
+   a warp's lanes store slot k together (coalesced); the library's query over a hash grid of half the cell
+   width (5^3 cells of (R/2)^3, 15.6 R^3 searched, against 3^3 of R^3, 27 R^3); and a sorted cell list of
+   width R/2 walked as runs along x, storing W and dW/dr as it goes: for each of the 5 x 5 rows of cells
+   (y, z) that the ball reaches, the cells its chord covers, one contiguous range of the sorted particles
+   (about 11 R^3 searched, 25 ranges instead of 27 cells). Median of 20; the cell list's build (count, scan,
+   sort) timed apart.
 4. with ``--reorder`` (and ``--at T``): ms per step and fill time against how often the particle arrays are
    reordered by cell (``reorder_every``), median of 40 steps each.
 
-The kernels are the variants measured, not the library's.
+The kernels here are the variants measured; the library's are named as such.
 
     python benchmarks/neighbour_fill.py --at 0.5
 """
@@ -39,9 +42,9 @@ BLOCK = 256
 def fill_no_atomic(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
                    count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
                    dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
-    """The library's fill, with the largest-count atomic only when a particle overflows its slots."""
+    """The library's query, with the largest-count atomic only when a particle overflows its slots."""
     i = wp.tid()
-    c = _fill_row(grid, x, k, capacity, i, index, w, dwdr_over_r)
+    c = _fill_row(grid, x, k, capacity, i, index)
     count[i] = wp.min(c, capacity)
     if c > capacity:
         wp.atomic_max(max_count, 0, c)
@@ -51,12 +54,12 @@ def fill_no_atomic(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams,
 def fill_block_max(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
                    count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
                    dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
-    """The library's fill, with one atomic per block of BLOCK particles (their largest count, a tile maximum)."""
+    """The library's query, with one atomic per block of BLOCK particles (their largest count, a tile maximum)."""
     block, lane = wp.tid()
     i = block * BLOCK + lane
     c = int(0)
     if i < x.shape[0]:
-        c = _fill_row(grid, x, k, capacity, i, index, w, dwdr_over_r)
+        c = _fill_row(grid, x, k, capacity, i, index)
         count[i] = wp.min(c, capacity)
     most = wp.tile_max(wp.tile(c))
     if lane == 0:
@@ -79,19 +82,23 @@ def count_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, cap
 
 
 @wp.kernel
-def fill_index_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
-                    count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-                    dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
-    """The query storing the neighbour index alone, one store per pair instead of three."""
+def fill_storing_weights(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
+                         count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+                         dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+    """The fill until 2026-12-15: W and dW/dr stored during the query, as each lane finds a neighbour."""
     i = wp.tid()
     n = x.shape[0]
     xi = x[i]
     c = int(0)
     for j in wp.hash_grid_query(grid, xi, k.radius):
         if j != i:
-            if wp.length(xi - x[j]) < k.radius:
+            r = wp.length(xi - x[j])
+            if r < k.radius:
                 if c < capacity:
-                    index[c * n + i] = j
+                    slot = c * n + i
+                    index[slot] = j
+                    w[slot] = kernel_w(r, k)
+                    dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
                 c += 1
     count[i] = wp.min(c, capacity)
     wp.atomic_max(max_count, 0, c)
@@ -263,37 +270,40 @@ def fill_variants(sim) -> None:
     nl.build(x)
     inputs = lambda grid: [grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl.w, nl.dwdr_over_r,  # noqa: E731
                            nl._max_count]
+    query_inputs = lambda grid: [grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl._max_count]  # noqa: E731
 
     def rows():
         count, index = nl.count.numpy(), nl.index.numpy().reshape(nl.capacity, nl.n)
         return count.copy(), np.sort(np.where(np.arange(nl.capacity)[:, None] < count[None, :], index, -1), axis=0)
 
-    def fill(kernel, grid):
-        return warm_timed(device, lambda: wp.launch(kernel, dim=nl.n, inputs=inputs(grid), device=device))
+    def fill(kernel, arguments):
+        return warm_timed(device, lambda: wp.launch(kernel, dim=nl.n, inputs=arguments, device=device))
 
-    t_now = fill(_fill_list, nl.grid)
+    t_now = warm_timed(device, lambda: nl._fill(x))
     count, reference = rows()
-    t_count = fill(count_only, nl.grid)
+    t_count = fill(count_only, inputs(nl.grid))
     times = {}
     half = wp.HashGrid(*[2 * d for d in nl.grid_dims], device=device)
     half.reserve(nl.n)
     half.build(x, 0.5 * nl.kernel.radius)
-    for label, kernel, grid in (("index only", fill_index_only, nl.grid), ("buffered", fill_buffered, nl.grid),
-                                ("half-width grid", _fill_list, half)):
-        times[label] = fill(kernel, grid)
+    for label, kernel, arguments in (("the library's query alone", _fill_list, query_inputs(nl.grid)),
+                                     ("W and dW/dr stored during the query", fill_storing_weights, inputs(nl.grid)),
+                                     ("that, buffered", fill_buffered, inputs(nl.grid)),
+                                     ("the library's query on a half-width grid", _fill_list, query_inputs(half))):
+        times[label] = fill(kernel, arguments)
         got_count, got = rows()
         assert (got_count == count).all() and (got == reference).all(), label
     runs = CellRuns(x, nl.kernel.radius, device)
     runs.build(x)
     run_inputs = [x, runs.lo, runs.width, runs.dims, runs.start, runs.ids, nl.params, nl.capacity, nl.count, nl.index,
                   nl.w, nl.dwdr_over_r, nl._max_count]
-    times["cell runs"] = warm_timed(device, lambda: wp.launch(fill_runs, dim=nl.n, inputs=run_inputs, device=device))
+    times["cell runs, storing W and dW/dr"] = warm_timed(device, lambda: wp.launch(fill_runs, dim=nl.n, inputs=run_inputs, device=device))
     got_count, got = rows()
     assert (got_count == count).all() and (got == reference).all(), "cell runs"
     t_runs = warm_timed(device, lambda: runs.build(x))
     t_half_grid = warm_timed(device, lambda: half.build(x, 0.5 * nl.kernel.radius))
     t_grid = warm_timed(device, lambda: nl.grid.build(x, nl.kernel.radius))
-    print(f"t = {sim.time:.3f} s, {nl.n} particles, {count.mean():.1f} neighbours: fill now {t_now:.3f} ms; "
+    print(f"t = {sim.time:.3f} s, {nl.n} particles, {count.mean():.1f} neighbours: the library's fill {t_now:.3f} ms; "
           f"query and count only {t_count:.3f}; " + "; ".join(f"{k} {v:.3f}" for k, v in times.items())
           + f"; hash grid build {t_grid:.3f}, half-width {t_half_grid:.3f}, cell runs {t_runs:.3f}", flush=True)
     nl.build(x)
@@ -331,9 +341,11 @@ def main():
     x = sim.particles.x
     nl.grid.build(x, nl.kernel.radius)
     fill_inputs = lambda: [nl.grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl.w, nl.dwdr_over_r, nl._max_count]
+    query_inputs = lambda: [nl.grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl._max_count]
     print(f"{device.name}: {nl.n} particles, capacity {nl.capacity}, hash grid {nl.grid_dims}")
     t_grid = warm_timed(device, lambda: nl.grid.build(x, nl.kernel.radius))
     t_now = warm_timed(device, lambda: nl._fill(x))
+    t_query = warm_timed(device, lambda: wp.launch(_fill_list, dim=nl.n, inputs=query_inputs(), device=device))
     nl.build(x)
     ref = nl.index.numpy().copy()
     t_none = warm_timed(device, lambda: wp.launch(fill_no_atomic, dim=nl.n, inputs=fill_inputs(), device=device))
@@ -355,7 +367,7 @@ def main():
     pairs = int(nl.count.numpy().sum())
     print(f"sweep over the list: float64 vector {1e3*s64:.1f} us, float32 vector {1e3*s32:.1f} us, float64 unrolled by 8 {1e3*s64f:.1f} us; "
           f"floor (8 B per pair + 24 B per row) {1e6 * (8 * pairs + 24 * nl.n) / 2.9e12:.1f} us")
-    print(f"hash grid build {t_grid:.3f} ms; fill now {t_now:.3f}; one atomic only on overflow {t_none:.3f}; "
+    print(f"hash grid build {t_grid:.3f} ms; the library's fill {t_now:.3f} (its query {t_query:.3f}); query with one atomic only on overflow {t_none:.3f}; "
           f"block max {t_block:.3f}; query and count only {t_count:.3f}")
     if args.at > 0.0:
         while sim.time < args.at - 0.5 * sim.dt:

@@ -34,41 +34,42 @@ class Pairs:
 
 @wp.func
 def _fill_row(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int, i: int,
-              index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-              dwdr_over_r: wp.array(dtype=wp.float32)) -> int:
+              index: wp.array(dtype=wp.int32)) -> int:
     """Particle i's neighbours into its first ``capacity`` slots; returns how many it has (all of them)."""
     n = x.shape[0]
     xi = x[i]
     c = int(0)
     for j in wp.hash_grid_query(grid, xi, k.radius):
         if j != i:
-            r = wp.length(xi - x[j])
-            if r < k.radius:
+            if wp.length(xi - x[j]) < k.radius:
                 if c < capacity:
-                    slot = c * n + i
-                    index[slot] = j
-                    w[slot] = kernel_w(r, k)
-                    dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
+                    index[c * n + i] = j
                 c += 1
     return c
 
 
 @wp.kernel
-def _fill_list(
-    grid: wp.uint64,
-    x: wp.array(dtype=wp.vec3),
-    k: KernelParams,
-    capacity: int,
-    count: wp.array(dtype=wp.int32),
-    index: wp.array(dtype=wp.int32),
-    w: wp.array(dtype=wp.float32),
-    dwdr_over_r: wp.array(dtype=wp.float32),
-    max_count: wp.array(dtype=wp.int32),
-):
+def _fill_list(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
+               count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), max_count: wp.array(dtype=wp.int32)):
     i = wp.tid()
-    c = _fill_row(grid, x, k, capacity, i, index, w, dwdr_over_r)
+    c = _fill_row(grid, x, k, capacity, i, index)
     count[i] = wp.min(c, capacity)
     wp.atomic_max(max_count, 0, c)
+
+
+@wp.kernel
+def _pair_weights(x: wp.array(dtype=wp.vec3), k: KernelParams, pairs: Pairs):
+    """W_ij and (dW/dr)/r of every pair, in a pass of their own after the query: the lanes of a warp then store
+    slot k of neighbouring rows together. Written during the query, as each lane found a neighbour, they took
+    1.3 of the fill's 2.2 ms on the H100 (benchmarks/RESULTS.md)."""
+    i = wp.tid()
+    n = x.shape[0]
+    xi = x[i]
+    for c in range(pairs.count[i]):
+        slot = c * n + i
+        r = wp.length(xi - x[pairs.index[slot]])
+        pairs.w[slot] = kernel_w(r, k)
+        pairs.dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
 
 
 @wp.kernel
@@ -132,13 +133,10 @@ class NeighbourList:
 
     def _fill(self, x: wp.array) -> None:
         self._max_count.zero_()
-        wp.launch(
-            _fill_list,
-            dim=self.n,
-            inputs=[self.grid.id, x, self.params, self.capacity, self.count, self.index, self.w, self.dwdr_over_r,
-                    self._max_count],
-            device=self.device,
-        )
+        wp.launch(_fill_list, dim=self.n,
+                  inputs=[self.grid.id, x, self.params, self.capacity, self.count, self.index, self._max_count],
+                  device=self.device)
+        wp.launch(_pair_weights, dim=self.n, inputs=[x, self.params, self.pairs], device=self.device)
 
     def complete(self) -> bool:
         """Whether the last build held every particle's neighbours (one integer read back). If not, the slots
