@@ -81,6 +81,19 @@ def count_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, cap
     count[i] = c
 
 
+@wp.func
+def store_pair(n: int, i: int, j: int, r: float, c: int, capacity: int, k: KernelParams,
+               index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+               dwdr_over_r: wp.array(dtype=wp.float32)) -> int:
+    """Neighbour j at distance r into slot c of row i with its W and dW/dr, if the row has room; returns c + 1."""
+    if c < capacity:
+        slot = c * n + i
+        index[slot] = j
+        w[slot] = kernel_w(r, k)
+        dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
+    return c + 1
+
+
 @wp.kernel
 def fill_storing_weights(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
                          count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
@@ -94,12 +107,7 @@ def fill_storing_weights(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelP
         if j != i:
             r = wp.length(xi - x[j])
             if r < k.radius:
-                if c < capacity:
-                    slot = c * n + i
-                    index[slot] = j
-                    w[slot] = kernel_w(r, k)
-                    dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
-                c += 1
+                c = store_pair(n, i, j, r, c, capacity, k, index, w, dwdr_over_r)
     count[i] = wp.min(c, capacity)
     wp.atomic_max(max_count, 0, c)
 
@@ -185,12 +193,7 @@ def fill_runs(x: wp.array(dtype=wp.vec3), lo: wp.vec3, width: float, dims: wp.ve
                             if j != i:
                                 r = wp.length(xi - x[j])
                                 if r < k.radius:
-                                    if c < capacity:
-                                        slot = c * n + i
-                                        index[slot] = j
-                                        w[slot] = kernel_w(r, k)
-                                        dwdr_over_r[slot] = kernel_dwdr_over_r(r, k)
-                                    c += 1
+                                    c = store_pair(n, i, j, r, c, capacity, k, index, w, dwdr_over_r)
     count[i] = wp.min(c, capacity)
     wp.atomic_max(max_count, 0, c)
 

@@ -32,7 +32,7 @@ def test_multigrid_preconditioner_same_pressure_fewer_iterations():
     # Same scene and steps with the Jacobi and the multigrid preconditioner: both solves stop at the same
     # relative residual (ppe.tolerance = 1e-6), so the pressures may differ by about that much relative to the
     # largest pressure; 1e-5 leaves room for the 30 steps' accumulated difference in the positions. The
-    # multigrid count must be well under the Jacobi one (measured 85 -> 7 at d0 = L/25; the gate is a factor 3).
+    # multigrid count must be well under the Jacobi one (measured 85 -> 5.7 at d0 = L/25; the gate is a factor 3).
     scene = load_scene("dambreak_2d")
     runs = [Simulation(scene, device="cpu") for _ in range(2)]
     assert runs[0].step.ppe.multigrid is not None
