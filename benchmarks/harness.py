@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 
@@ -64,23 +65,30 @@ def copy_bandwidth(device, megabytes: int = 1024) -> float:
 def iteration_bytes(simulation: Simulation) -> int:
     """Bytes one PCG iteration moves with perfect caching (each array read or written once per kernel).
 
-    CG (wisph.ppe: _matvec with p.Ap, _step_solution, _residual_dots, _finish_iteration, _step_direction): per
-    stored pair an int32 index and a float32 coefficient; per row the count (4), direction gather, diag and
-    product (24), x, r, p, Ap, inv_diag read and x, r, z written (64), r and z for r.z and r.r (16), z, p read
-    and p written (24). The multigrid cycle (wisph.multigrid) adds two more sweeps over the pairs (restriction
-    residual and post-smoothing) with 96 bytes per row for its vectors, and for each of its grid cycles, on
-    every grid but the coarsest, two stencil sweeps (8 bytes per coefficient) and about ten float64 vector
-    passes per cell, and on the coarsest its solve matrix (8 bytes per cell pair).
+    CG (wisph.ppe: _matvec with p.Ap, _step_solution, _finish_iteration, _step_direction): per stored pair an
+    int32 index and a float32 coefficient; per row the count (4), direction gather, diag and product (24), x, r,
+    p, Ap, inv_diag read and x, r, z written (64), z, p read and p written (24); with Jacobi r.z and r.r come
+    from values already read. The multigrid cycle (wisph.multigrid) adds two more sweeps over the pairs
+    (restriction residual and post-smoothing, which also sums r.z and r.r) with an int32 index and a float16
+    coupling per pair and 96 bytes per row for its vectors; for each of its grid cycles, on every grid but the
+    coarsest, the restriction's stencil of K D^-1 and the post-smoothing's couplings K P (8 bytes a
+    coefficient) and about ten float64 vector passes per cell; between two cycles one stencil sweep of the
+    first grid; and on the coarsest its solve matrix (8 bytes per cell pair).
     """
-    nl = simulation.step.neighbours
+    nl = simulation.step.ppe.pairs or simulation.step.neighbours.pairs
     pairs = int(nl.count.numpy().sum())
-    total = 8 * pairs + (4 + 24 + 64 + 16 + 24) * nl.n
+    n = nl.count.shape[0]
+    total = 8 * pairs + (4 + 24 + 64 + 24) * n
     multigrid = simulation.step.ppe.multigrid
     if multigrid is not None:
-        total += 16 * pairs + 96 * nl.n
+        total += 2 * 6 * pairs + 96 * n
         for level, stencil in zip(multigrid.levels[:-1], multigrid.stencils):
             cells = multigrid.cells(level)
-            total += multigrid.cycles * (2 * 8 * cells * stencil + 80 * cells)
+            coupling = math.prod(level.reach[axis] + 1 for axis in range(3))
+            total += multigrid.cycles * (8 * cells * (stencil + coupling) + 80 * cells)
+        first = multigrid.levels[0]
+        if len(multigrid.levels) > 1:
+            total += (multigrid.cycles - 1) * multigrid.cells(first) * (8 * multigrid.stencils[0] + 32)
         total += multigrid.cycles * 8 * multigrid.cells(multigrid.levels[-1]) ** 2
     return total
 

@@ -267,7 +267,7 @@ def _invert_diagonal(level: Level):
 
 
 @wp.kernel
-def _cycle_matrices(fine: Level, coarse: Level):
+def _cycle_matrices(fine: Level):
     """The stencil of K D^-1 (``scaled``) and K P (``coupling``) of a grid that is not the coarsest, from its
     matrix and inverse diagonal."""
     cell = wp.tid()
@@ -570,8 +570,8 @@ class Multigrid:
             wp.launch(_coarsen_grid, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         for level in self.levels:
             wp.launch(_invert_diagonal, dim=self.cells(level), inputs=[level], device=dev)
-        for fine, coarse in zip(self.levels, self.levels[1:]):
-            wp.launch(_cycle_matrices, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
+        for fine in self.levels[:-1]:
+            wp.launch(_cycle_matrices, dim=self.cells(fine), inputs=[fine], device=dev)
         self._build_coarsest_solve()
 
     def _build_coarsest_solve(self) -> None:

@@ -79,8 +79,8 @@ def _assemble(pairs: Pairs, x: wp.array(dtype=wp.vec3), row_type: wp.array(dtype
               diag: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), rhs: wp.array(dtype=wp.float64),
               entries: wp.array(dtype=wp.int32), inverse_scale: float, a_half: wp.array(dtype=wp.float16)):
     """a_ij, the diagonal and the right side of row i; ``entries`` counts the row's slots of a (all its
-    neighbours for an unknown, none for an identity row); ``a_half`` is a_ij * inverse_scale in float16, the
-    couplings the multigrid's fine smoothing uses."""
+    neighbours for an unknown, none for an identity row); ``a_half`` (empty without a multigrid) is
+    a_ij * inverse_scale in float16, the couplings the multigrid's fine smoothing uses."""
     i = wp.tid()
     n = pairs.count.shape[0]
     xi = x[i]
@@ -100,7 +100,8 @@ def _assemble(pairs: Pairs, x: wp.array(dtype=wp.vec3), row_type: wp.array(dtype
             d += wp.float64(aij)
         aij = wp.where(row_type[j] == UNKNOWN, aij, 0.0)
         a[slot] = aij
-        a_half[slot] = wp.float16(aij * inverse_scale)
+        if a_half.shape[0] > 0:
+            a_half[slot] = wp.float16(aij * inverse_scale)
     diag[i] = d
     inv_diag[i] = wp.where(d > wp.float64(0.0), wp.float64(1.0) / d, wp.float64(1.0))
     rhs[i] = -b[i]
@@ -356,9 +357,12 @@ class PressureSolver:
     def assemble(self, x: wp.array, kind: wp.array, free_surface: wp.array, b: wp.array) -> None:
         """Coefficients a_ij, the diagonal, the Dirichlet rows and the right side -b for the current step."""
         nl = self.neighbours
-        if self.a is None or self.a.shape[0] != nl.index.shape[0]:
-            self.a = wp.zeros(nl.index.shape[0], dtype=wp.float32, device=self.device)
-            self.a_half = wp.zeros(nl.index.shape[0], dtype=wp.float16, device=self.device)
+        slots = nl.index.shape[0]
+        if self.a is None or self.a.shape[0] != slots:
+            self.a = wp.zeros(slots, dtype=wp.float32, device=self.device)
+        half = slots if self.multigrid is not None else 0  # only the multigrid's smoothing reads them
+        if self.a_half is None or self.a_half.shape[0] != half:
+            self.a_half = wp.zeros(half, dtype=wp.float16, device=self.device)
         wp.launch(_row_types, dim=nl.n, inputs=[nl.pairs, kind, free_surface, self.row_type], device=self.device)
         wp.launch(_assemble, dim=nl.n,
                   inputs=[nl.pairs, x, self.row_type, self.coefficient, self.eta2, b, self.a, self.diag, self.inv_diag,
