@@ -222,3 +222,26 @@ def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
             stored[np.arange(cells)[inside], np.ravel_multi_index(target[inside].T, coarse_dims)] += coupling[b, inside]
         assert np.abs(kp).max() > 0.0
         assert np.abs(stored - kp).max() <= 1e-14 * np.abs(kp).max()
+
+
+def test_smoothing_couplings_are_the_matrix_in_float16():
+    # The multigrid's fine smoothing reads K's couplings as float16, a_ij / scale with scale a bound on a_ij
+    # (wisph.ppe.PressureSolver.coupling_scale). Every stored value must lie in [0, 1], where float16 keeps 11
+    # significant bits, so scale * a_half may differ from a by at most half a unit in the last place of a
+    # number below 1 (2^-11 of scale; values under 2^-14 are subnormal, with the same absolute spacing or finer),
+    # and each pair must round the same both ways (a_ij = a_ji, so K~ stays symmetric).
+    run = Simulation(load_scene("kleefsman_3d", {"particles.spacing": 0.04}), device="cpu")
+    for _ in range(3):
+        run.advance()
+    ppe, n = run.step.ppe, run.particles.n
+    entries = ppe.pairs.count.numpy()
+    slots = np.arange(ppe.a.shape[0] // n)[:, None] < entries[None, :]
+    a = ppe.a.numpy().reshape(-1, n)[slots].astype(np.float64)
+    half = ppe.a_half.numpy().reshape(-1, n)[slots].astype(np.float64)
+    assert a.max() > 0.1 * ppe.coupling_scale  # the bound is not loose by orders of magnitude
+    assert half.min() >= 0.0 and half.max() <= 1.0
+    assert np.abs(ppe.coupling_scale * half - a).max() <= 2.0**-11 * ppe.coupling_scale
+    rows = np.broadcast_to(np.arange(n), slots.shape)[slots]
+    columns = run.step.neighbours.index.numpy().reshape(-1, n)[slots]
+    value = dict(zip(zip(rows.tolist(), columns.tolist()), half.tolist()))
+    assert all(value.get((j, i), v) == v for (i, j), v in value.items())
