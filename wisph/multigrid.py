@@ -105,7 +105,6 @@ class Level:
     coupling: wp.array(dtype=wp.float64)  # [b * cells + cell]: K P, the cell's coupling to the coarse cells
     t: wp.array(dtype=wp.float64)  # K x after the pre-smoothing
     r: wp.array(dtype=wp.float64)
-    x: wp.array(dtype=wp.float64)
     y: wp.array(dtype=wp.float64)
     u: wp.array(dtype=wp.float64)  # first grid, with cycles > 1: the corrections of the earlier cycles
 
@@ -195,6 +194,13 @@ def _coupling_size(reach: wp.vec3i) -> int:
     return (reach[0] + 1) * (reach[1] + 1) * (reach[2] + 1)
 
 
+@wp.func
+def _coupling_slot(b: wp.vec3i, reach: wp.vec3i) -> int:
+    """The slot of coarse cell base + b among a fine cell's couplings (b in [0, reach] per axis, z fastest, as
+    _grid_postsmooth walks them)."""
+    return (b[0] * (reach[1] + 1) + b[1]) * (reach[2] + 1) + b[2]
+
+
 # ---- building the hierarchy ---------------------------------------------------------------------------------
 
 @wp.kernel
@@ -274,23 +280,20 @@ def _cycle_matrices(fine: Level):
     cells = fine.diag.shape[0]
     c = _coords(cell, fine.dims)
     base = _parent_base(c, fine.reach)
-    width = fine.reach + wp.vec3i(1, 1, 1)
     for slot in range(_coupling_size(fine.reach)):
         fine.coupling[slot * cells + cell] = wp.float64(0.0)
     if fine.diag[cell] == wp.float64(0.0):
         for k in range(_stencil_size(fine.reach)):
             fine.scaled[k * cells + cell] = wp.float64(0.0)
         return
-    centre = -base  # the slot of the cell's own coarse cell
-    fine.coupling[((centre[0] * width[1] + centre[1]) * width[2] + centre[2]) * cells + cell] = fine.diag[cell]
+    fine.coupling[_coupling_slot(-base, fine.reach) * cells + cell] = fine.diag[cell]  # the cell's own coarse cell
     for k in range(_stencil_size(fine.reach)):
         value = fine.off[k * cells + cell]
         scaled = wp.float64(0.0)
         if value != wp.float64(0.0):
             neighbour = c + _stencil_offset(k, fine.reach)
             scaled = value * fine.inv_diag[_flat(neighbour, fine.dims)]
-            b = neighbour / 2 - c / 2 - base
-            at = ((b[0] * width[1] + b[1]) * width[2] + b[2]) * cells + cell
+            at = _coupling_slot(neighbour / 2 - c / 2 - base, fine.reach) * cells + cell
             fine.coupling[at] = fine.coupling[at] + value
         fine.scaled[k * cells + cell] = scaled
 
@@ -348,11 +351,11 @@ def _fine_postsmooth(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp
 @wp.kernel
 def _grid_restrict(fine: Level, coarse: Level, omega: wp.float64):
     """Pre-smoothing from zero, x = omega D^-1 r, and its residual r - K x summed into the coarse cells. K x is
-    omega (r + (K D^-1 - I) r), so the kernel reads r, not x; it keeps t = K x for the post-smoothing."""
+    omega (r + (K D^-1 - I) r), so the kernel reads r, not x; it keeps t = K x for the post-smoothing (x itself
+    is not stored: the post-smoothing forms it from the same r)."""
     cell = wp.tid()
     if fine.diag[cell] != wp.float64(0.0):
         r = fine.r[cell]
-        fine.x[cell] = omega * fine.inv_diag[cell] * r
         t = omega * (r + _stencil_sum(fine.dims, fine.reach, fine.scaled, cell, fine.r, 1, 0))
         fine.t[cell] = t
         wp.atomic_add(coarse.r, _flat(_coords(cell, fine.dims) / 2, coarse.dims), r - t)
@@ -361,7 +364,8 @@ def _grid_restrict(fine: Level, coarse: Level, omega: wp.float64):
 @wp.kernel
 def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: wp.float64, clear: int,
                      clear_coarse: int):
-    """The coarse correction prolonged by injection, x + c P y_coarse, then y = x + omega D^-1 (r - K x), with
+    """The pre-smoothed x = omega D^-1 r with the coarse correction prolonged by injection, x + c P y_coarse,
+    then y = x + omega D^-1 (r - K x), with
     K x = t + c (K P) y_coarse: the couplings to the few coarse cells around, instead of the full stencil.
     With ``clear`` r is cleared for the next cycle's restriction (only this cell reads it), with
     ``clear_coarse`` (the coarse grid is the coarsest) the coarse r: every coarse cell that holds a residual has
@@ -389,7 +393,7 @@ def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: 
                 kpy += fine.coupling[b * cells + cell] * coarse.y[iy + wp.min(base[2] + bz, hi[2])]
                 b += 1
     own = _flat(parent, coarse.dims)
-    x = fine.x[cell] + correction * coarse.y[own]
+    x = omega * inv * r + correction * coarse.y[own]
     fine.y[cell] = x + omega * inv * (r - fine.t[cell] - correction * kpy)
     if clear_coarse == 1:
         coarse.r[own] = wp.float64(0.0)
@@ -548,7 +552,7 @@ class Multigrid:
         below = 0 if coarsest else cells  # the arrays that only grids with a coarser one below use
         level.scaled, level.coupling = new(below * stencil), new(below * math.prod(r + 1 for r in reaches))
         level.t = new(below)
-        level.r, level.x, level.y, level.u = (new(cells) for _ in range(4))
+        level.r, level.y, level.u = (new(cells) for _ in range(3))
         self.stencils.append(stencil)
         return level
 
