@@ -190,8 +190,9 @@ def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
     # omega K D^-1 r, and its post-smoothing forms K P y_coarse from the couplings to the few coarse cells around.
     # Both stored matrices must equal the products formed here in numpy from the stored stencil, on every grid
     # above the coarsest of hydrostatic_3d (its first grid has reach 2, the others 1: both stencil loops):
-    # K D^-1 stored as its stencil, K P as [slot b, cell] with coarse cell (c - reach)_+ / 2 + b. Tolerance
-    # 1e-14 relative: a sum of at most a few float64 terms in another order.
+    # K D^-1 stored as its stencil, K P as [slot b, cell] with coarse cell (c - reach)_+ / 2 + b, in the rows of
+    # the occupied cells (the only ones the cycle reads; the others are left as they were). Tolerance 1e-14
+    # relative: a sum of at most a few float64 terms in another order.
     run = Simulation(load_scene("hydrostatic_3d"), device="cpu")
     run.advance()
     multigrid = run.step.ppe.multigrid
@@ -205,11 +206,13 @@ def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
         parent = np.ravel_multi_index((coords // 2).T, coarse_dims)
         p = np.zeros((cells, coarse_cells))
         p[np.arange(cells), parent] = 1.0
-        kp = k @ p
+        occupied = fine.diag.numpy() != 0.0
+        assert 0 < occupied.sum() < cells
+        kp = (k @ p)[occupied]
         # K D^-1 without its centre, as the scaled stencil stores it
         kd, _ = _grid_matrix(fine, fine.scaled, np.zeros(cells))
-        expected = (k - np.diag(np.diag(k))) * fine.inv_diag.numpy()[None, :]
-        assert np.abs(kd - expected).max() <= 1e-14 * np.abs(expected).max()
+        expected = ((k - np.diag(np.diag(k))) * fine.inv_diag.numpy()[None, :])[occupied]
+        assert np.abs(kd[occupied] - expected).max() <= 1e-14 * np.abs(expected).max()
         widths = reach + 1
         coupling = fine.coupling.numpy().reshape(int(np.prod(widths)), cells)
         base = np.maximum(coords - reach, 0) // 2
@@ -218,10 +221,11 @@ def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
                                           axis=-1).reshape(-1, 3)):
             target = base + slot
             inside = np.all(target < np.array(coarse_dims), axis=1)
-            assert (coupling[b, ~inside] == 0.0).all()
+            inside &= occupied
+            assert (coupling[b, occupied & ~inside] == 0.0).all()
             stored[np.arange(cells)[inside], np.ravel_multi_index(target[inside].T, coarse_dims)] += coupling[b, inside]
         assert np.abs(kp).max() > 0.0
-        assert np.abs(stored - kp).max() <= 1e-14 * np.abs(kp).max()
+        assert np.abs(stored[occupied] - kp).max() <= 1e-14 * np.abs(kp).max()
 
 
 def test_smoothing_couplings_are_the_matrix_in_float16():

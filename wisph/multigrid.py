@@ -275,17 +275,16 @@ def _invert_diagonal(level: Level):
 @wp.kernel
 def _cycle_matrices(fine: Level):
     """The stencil of K D^-1 (``scaled``) and K P (``coupling``) of a grid that is not the coarsest, from its
-    matrix and inverse diagonal."""
+    matrix and inverse diagonal, in the rows of the cells that hold one (the others keep what they held: the
+    cycle's kernels read a row only where diag != 0)."""
     cell = wp.tid()
+    if fine.diag[cell] == wp.float64(0.0):  # an empty cell: the cycle reads neither of its rows
+        return
     cells = fine.diag.shape[0]
     c = _coords(cell, fine.dims)
     base = _parent_base(c, fine.reach)
     for slot in range(_coupling_size(fine.reach)):
         fine.coupling[slot * cells + cell] = wp.float64(0.0)
-    if fine.diag[cell] == wp.float64(0.0):
-        for k in range(_stencil_size(fine.reach)):
-            fine.scaled[k * cells + cell] = wp.float64(0.0)
-        return
     fine.coupling[_coupling_slot(-base, fine.reach) * cells + cell] = fine.diag[cell]  # the cell's own coarse cell
     for k in range(_stencil_size(fine.reach)):
         value = fine.off[k * cells + cell]
