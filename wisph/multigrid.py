@@ -401,11 +401,12 @@ def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: 
 @wp.kernel
 def _grid_next_cycle(level: Level, first: int, weight: wp.float64):
     """Between two cycles on the first grid: u += weight y (u = weight y after the first) and r -= weight K y,
-    the residual left."""
+    the residual left; in the cells that hold a row (only theirs are read: by the prolongation and the next
+    restriction)."""
     cell = wp.tid()
-    y = weight * level.y[cell]
-    level.u[cell] = wp.where(first == 1, y, level.u[cell] + y)
     if level.diag[cell] != wp.float64(0.0):
+        y = weight * level.y[cell]
+        level.u[cell] = wp.where(first == 1, y, level.u[cell] + y)
         level.r[cell] = level.r[cell] - weight * _grid_apply(level, cell, level.y)
 
 
