@@ -71,9 +71,12 @@ def iteration_bytes(simulation: Simulation) -> int:
     from values already read. The multigrid cycle (wisph.multigrid) adds two more sweeps over the pairs
     (restriction residual and post-smoothing, which also sums r.z and r.r) with an int32 index and a float16
     coupling per pair and 96 bytes per row for its vectors; for each of its grid cycles, on every grid but the
-    coarsest, the restriction's stencil of K D^-1 and the post-smoothing's couplings K P (8 bytes a
-    coefficient) and about ten float64 vector passes per cell; between two cycles one stencil sweep of the
-    first grid; and on the coarsest its solve matrix (8 bytes per cell pair).
+    coarsest, as the kernels read and write (8 bytes a value): in every cell the diagonal and inverse diagonal,
+    r read and cleared, y written (40 bytes); in the cells that hold a row, also the restriction's stencil of
+    K D^-1, the post-smoothing's couplings K P, and r, t and the coarse r and y (48 bytes); between two cycles
+    the first grid's diagonal in every cell and, in the occupied ones, its stencil, y, u and r (40 bytes); and
+    on the coarsest its solve matrix (8 bytes per cell pair). Empty cells' coefficients are never read, so they
+    are not counted.
     """
     nl = simulation.step.ppe.pairs or simulation.step.neighbours.pairs
     pairs = int(nl.count.numpy().sum())
@@ -82,13 +85,14 @@ def iteration_bytes(simulation: Simulation) -> int:
     multigrid = simulation.step.ppe.multigrid
     if multigrid is not None:
         total += 2 * 6 * pairs + 96 * n
-        for level, stencil in zip(multigrid.levels[:-1], multigrid.stencils):
+        occupied = [int(np.count_nonzero(level.diag.numpy())) for level in multigrid.levels]
+        for level, stencil, rows in zip(multigrid.levels[:-1], multigrid.stencils, occupied):
             cells = multigrid.cells(level)
             coupling = math.prod(level.reach[axis] + 1 for axis in range(3))
-            total += multigrid.cycles * (8 * cells * (stencil + coupling) + 80 * cells)
-        first = multigrid.levels[0]
+            total += multigrid.cycles * (40 * cells + rows * (8 * (stencil + coupling) + 48))
         if len(multigrid.levels) > 1:
-            total += (multigrid.cycles - 1) * multigrid.cells(first) * (8 * multigrid.stencils[0] + 32)
+            cells = multigrid.cells(multigrid.levels[0])
+            total += (multigrid.cycles - 1) * (8 * cells + occupied[0] * (8 * multigrid.stencils[0] + 40))
         total += multigrid.cycles * 8 * multigrid.cells(multigrid.levels[-1]) ** 2
     return total
 
