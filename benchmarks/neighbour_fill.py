@@ -40,8 +40,7 @@ BLOCK = 256
 
 @wp.kernel
 def fill_no_atomic(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
-                   count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-                   dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+                   count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), max_count: wp.array(dtype=wp.int32)):
     """The library's query, with the largest-count atomic only when a particle overflows its slots."""
     i = wp.tid()
     c = _fill_row(grid, x, k, capacity, i, index)
@@ -52,8 +51,7 @@ def fill_no_atomic(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams,
 
 @wp.kernel
 def fill_block_max(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
-                   count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-                   dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
+                   count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), max_count: wp.array(dtype=wp.int32)):
     """The library's query, with one atomic per block of BLOCK particles (their largest count, a tile maximum)."""
     block, lane = wp.tid()
     i = block * BLOCK + lane
@@ -68,9 +66,8 @@ def fill_block_max(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams,
 
 @wp.kernel
 def count_only(grid: wp.uint64, x: wp.array(dtype=wp.vec3), k: KernelParams, capacity: int,
-               count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-               dwdr_over_r: wp.array(dtype=wp.float32), max_count: wp.array(dtype=wp.int32)):
-    """The query alone: neighbours counted, nothing stored."""
+               count: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32), max_count: wp.array(dtype=wp.int32)):
+    """The query alone: neighbours counted, nothing stored (the library's query's arguments, index unused)."""
     i = wp.tid()
     xi = x[i]
     c = int(0)
@@ -284,7 +281,7 @@ def fill_variants(sim) -> None:
 
     t_now = warm_timed(device, lambda: nl._fill(x))
     count, reference = rows()
-    t_count = fill(count_only, inputs(nl.grid))
+    t_count = fill(count_only, query_inputs(nl.grid))
     times = {}
     half = wp.HashGrid(*[2 * d for d in nl.grid_dims], device=device)
     half.reserve(nl.n)
@@ -343,7 +340,6 @@ def main():
     nl = sim.step.neighbours
     x = sim.particles.x
     nl.grid.build(x, nl.kernel.radius)
-    fill_inputs = lambda: [nl.grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl.w, nl.dwdr_over_r, nl._max_count]
     query_inputs = lambda: [nl.grid.id, x, nl.params, nl.capacity, nl.count, nl.index, nl._max_count]
     print(f"{device.name}: {nl.n} particles, capacity {nl.capacity}, hash grid {nl.grid_dims}")
     t_grid = warm_timed(device, lambda: nl.grid.build(x, nl.kernel.radius))
@@ -351,12 +347,12 @@ def main():
     t_query = warm_timed(device, lambda: wp.launch(_fill_list, dim=nl.n, inputs=query_inputs(), device=device))
     nl.build(x)
     ref = nl.index.numpy().copy()
-    t_none = warm_timed(device, lambda: wp.launch(fill_no_atomic, dim=nl.n, inputs=fill_inputs(), device=device))
+    t_none = warm_timed(device, lambda: wp.launch(fill_no_atomic, dim=nl.n, inputs=query_inputs(), device=device))
     assert (nl.index.numpy() == ref).all()
     blocks = (nl.n + BLOCK - 1) // BLOCK
-    t_block = warm_timed(device, lambda: wp.launch(fill_block_max, dim=[blocks, BLOCK], inputs=fill_inputs(), block_dim=BLOCK, device=device))
+    t_block = warm_timed(device, lambda: wp.launch(fill_block_max, dim=[blocks, BLOCK], inputs=query_inputs(), block_dim=BLOCK, device=device))
     assert (nl.index.numpy() == ref).all()
-    t_count = warm_timed(device, lambda: wp.launch(count_only, dim=nl.n, inputs=fill_inputs(), device=device))
+    t_count = warm_timed(device, lambda: wp.launch(count_only, dim=nl.n, inputs=query_inputs(), device=device))
     a = wp.array(np.random.default_rng(0).uniform(0, 1, nl.index.shape[0]).astype(np.float32), device=device)
     v64 = wp.array(np.random.default_rng(1).uniform(0, 1, nl.n), dtype=wp.float64, device=device)
     v32 = wp.array(v64.numpy().astype(np.float32), device=device)
