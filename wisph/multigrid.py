@@ -72,9 +72,9 @@ Why these choices:
 
 Measured on kleefsman_3d at d0 = 0.02 m (147 244 particles, cutoff 2h, a step at t = 0.01 s, tolerance 1e-6):
 omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16; two weighted grid
-cycles with the Chebyshev coarsest solve take 11, three 8.75 (the first four steps). See benchmarks/RESULTS.md for the sweeps. On the GPU the sums into
-coarse cells use atomics, so their order, and the last bits of M, vary from run to run (see the README on
-reproducibility).
+cycles with the Chebyshev coarsest solve take 11, three 8.75 (the first four steps). See benchmarks/RESULTS.md
+for the sweeps. On the GPU the sums into coarse cells use atomics, so their order, and the last bits of M, vary
+from run to run (see the README on reproducibility).
 """
 
 from __future__ import annotations
@@ -605,7 +605,8 @@ class Multigrid:
         solver passes a recorder)."""
         dev, n, omega, w = self.device, pairs.count.shape[0], self.omega, self._w
         levels = self.levels
-        launch(_fine_restrict, dim=n, inputs=[pairs, *smoother, diag, r, z, omega, self.aggregate, levels[0]], device=dev)
+        launch(_fine_restrict, dim=n, inputs=[pairs, *smoother, diag, r, z, omega, self.aggregate, levels[0]],
+               device=dev)
         for cycle in range(self.cycles):
             if cycle > 0:
                 launch(_grid_next_cycle, dim=self.cells(levels[0]),

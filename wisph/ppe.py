@@ -383,10 +383,10 @@ class PressureSolver:
         wp.launch(_clear_sums, dim=1, inputs=[self.sums], device=dev)
         jacobi = int(self.multigrid is None)
         launch_blocks(_residual_start, n, [self.pairs, self.a, self.diag, self.inv_diag, self.rhs, p, self.row_type,
-                                            jacobi, self.r, self.z, self.direction, self.sums], dev)
+                                           jacobi, self.r, self.z, self.direction, self.sums], dev)
         if self.multigrid is not None:
-            self.multigrid.apply(self.pairs, self._smoother(), self.diag, self.inv_diag, self.r, self.z, self._never_done,
-                                 self.sums)
+            self.multigrid.apply(self.pairs, self._smoother(), self.diag, self.inv_diag, self.r, self.z,
+                                 self._never_done, self.sums)
             wp.copy(self.direction, self.z)
         wp.launch(_check_start, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
                                                self.max_iterations, self.sums, self.done, self.iterations,
@@ -396,12 +396,12 @@ class PressureSolver:
         """One PCG iteration; a no-op on the device once ``done`` is set. ``launch`` stands for ``wp.launch``."""
         dev, n = self.device, self.neighbours.n
         launch_blocks(_matvec, n, [self.pairs, self.a, self.diag, self.direction, self.done, self.ap, self.sums], dev,
-                       launch)
+                      launch)
         launch_blocks(_step_solution, n, [p, self.r, self.z, self.direction, self.ap, self.inv_diag, self.rz, self.done,
-                                           int(self.multigrid is None), self.sums], dev, launch)
+                                          int(self.multigrid is None), self.sums], dev, launch)
         if self.multigrid is not None:
-            self.multigrid.apply(self.pairs, self._smoother(), self.diag, self.inv_diag, self.r, self.z, self.done, self.sums,
-                                 launch)
+            self.multigrid.apply(self.pairs, self._smoother(), self.diag, self.inv_diag, self.r, self.z, self.done,
+                                 self.sums, launch)
         launch(_finish_iteration, dim=1, inputs=[self.rz, self.rr, self.bb, wp.float64(self.tolerance**2),
                                                  self.max_iterations, self.sums, self.beta, self.done,
                                                  self.iterations, self.running], device=dev)
@@ -410,7 +410,7 @@ class PressureSolver:
     def apply_matrix(self, v: wp.array, out: wp.array) -> None:
         """out = K v with the assembled matrix, by the kernel the solve uses (for analysis and tests)."""
         launch_blocks(_matvec, self.neighbours.n, [self.pairs, self.a, self.diag, v, self._never_done,
-                                                    out, self._scratch], self.device)
+                                                   out, self._scratch], self.device)
 
     def apply_preconditioner(self, v: wp.array, out: wp.array) -> None:
         """out = M v, the preconditioner the solve uses: Jacobi, or the V-cycle (which starts from D^-1 v)."""
