@@ -62,6 +62,11 @@ def copy_bandwidth(device, megabytes: int = 1024) -> float:
     return 2 * a.capacity / float(np.median(times))
 
 
+def grid_occupancy(multigrid) -> list[tuple[int, int]]:
+    """(cells, cells with a row) of each grid of the multigrid hierarchy, finest first."""
+    return [(multigrid.cells(level), int(np.count_nonzero(level.diag.numpy()))) for level in multigrid.levels]
+
+
 def iteration_bytes(simulation: Simulation) -> int:
     """Bytes one PCG iteration moves with perfect caching (each array read or written once per kernel).
 
@@ -85,15 +90,14 @@ def iteration_bytes(simulation: Simulation) -> int:
     multigrid = simulation.step.ppe.multigrid
     if multigrid is not None:
         total += 2 * 6 * pairs + 96 * n
-        occupied = [int(np.count_nonzero(level.diag.numpy())) for level in multigrid.levels]
-        for level, stencil, rows in zip(multigrid.levels[:-1], multigrid.stencils, occupied):
-            cells = multigrid.cells(level)
+        occupancy = grid_occupancy(multigrid)
+        for level, stencil, (cells, rows) in zip(multigrid.levels[:-1], multigrid.stencils, occupancy):
             coupling = math.prod(level.reach[axis] + 1 for axis in range(3))
             total += multigrid.cycles * (40 * cells + rows * (8 * (stencil + coupling) + 48))
         if len(multigrid.levels) > 1:
-            cells = multigrid.cells(multigrid.levels[0])
-            total += (multigrid.cycles - 1) * (8 * cells + occupied[0] * (8 * multigrid.stencils[0] + 40))
-        total += multigrid.cycles * 8 * multigrid.cells(multigrid.levels[-1]) ** 2
+            cells, rows = occupancy[0]
+            total += (multigrid.cycles - 1) * (8 * cells + rows * (8 * multigrid.stencils[0] + 40))
+        total += multigrid.cycles * 8 * occupancy[-1][0] ** 2
     return total
 
 

@@ -30,7 +30,7 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 
-from harness import scene_case  # noqa: E402
+from harness import grid_occupancy, scene_case  # noqa: E402
 
 from wisph.simulation import default_device  # noqa: E402
 
@@ -85,11 +85,6 @@ def level_table(multigrid, results) -> list[dict]:
     return rows
 
 
-def occupancy(multigrid) -> list[tuple[int, int]]:
-    """(cells, cells with a row) of each grid."""
-    return [(multigrid.cells(level), int(np.count_nonzero(level.diag.numpy()))) for level in multigrid.levels]
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default=default_device())
@@ -126,7 +121,7 @@ def main() -> None:
     multigrid = simulation.step.ppe.multigrid
     levels = []
     if multigrid is not None:
-        cells = occupancy(multigrid)
+        cells = grid_occupancy(multigrid)
         levels = level_table(multigrid, results)
         print("\n| grid | cells | with a row | " + " | ".join(f"{k} us" for k in LEVEL_KERNELS) + " |")
         print("| --- | --- | --- |" + " --- |" * len(LEVEL_KERNELS))
