@@ -12,7 +12,9 @@ Hierarchy (rebuilt every step, after the PPE is assembled):
   contains them; free-surface (Dirichlet) and inactive rows are identity rows coupled to nothing and belong
   to no aggregate;
 - each further level merges 2 x 2 (x 2) cells of the one below, until a grid has at most ``coarsest`` cells
-  (a grid coarser than about 200 cells made the cycle worse, not better, in the measurements below).
+  (:data:`COARSEST_CELLS` by dimension unless given: in 2D a grid coarser than about 200 cells made the cycle
+  worse, not better; in 3D stopping at up to 1 500 cells, solved densely, saves an iteration in ten at
+  d0 = 0.01 m; benchmarks/RESULTS.md).
 
 Every coarse matrix is the Galerkin product K_{l+1} = P^T K_l P with piecewise-constant P (a sum of the
 entries over pairs of aggregates), stored densely on its grid as a stencil of (2R + 1)^d coefficients per cell
@@ -88,6 +90,9 @@ from .neighbours import Pairs
 from .ppe import TILE, launch_blocks, residual_dots, smoother_row_product
 
 wp.set_module_options({"enable_backward": False})
+
+# the most cells of the coarsest grid, by dimension (module docstring)
+COARSEST_CELLS = {2: 200, 3: 1500}
 
 
 @wp.struct
@@ -497,9 +502,10 @@ class Multigrid:
     """
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
-                 omega: float = 0.9, coarsest: int = 200, coarsest_sweeps: int = 16, correction: float = 1.5,
+                 omega: float = 0.9, coarsest: int | None = None, coarsest_sweeps: int = 16, correction: float = 1.5,
                  cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.3, cycle_high: float = 2.5):
         self.device = wp.get_device(device)
+        coarsest = COARSEST_CELLS[dimension] if coarsest is None else coarsest
         self.omega = wp.float64(omega)
         self.correction = wp.float64(correction)
         if not 0.0 < omega < 1.0:
