@@ -420,6 +420,8 @@ def _chebyshev_first(level: Level, scale: wp.float64, d: wp.array(dtype=wp.float
     """The first Chebyshev step from zero on the coarsest grid, for the unit residual of every cell at once
     (column j, stored [cell * cells + j]): d = x = D^-1 e_j / theta."""
     cell, j = wp.tid()
+    if level.inv_diag[cell] == wp.float64(0.0) or level.inv_diag[j] == wp.float64(0.0):
+        return  # an empty cell's row and column: never read (see _chebyshev_step)
     k = cell * level.diag.shape[0] + j
     value = wp.where(cell == j, scale * level.inv_diag[cell], wp.float64(0.0))
     d[k] = value
@@ -429,14 +431,16 @@ def _chebyshev_first(level: Level, scale: wp.float64, d: wp.array(dtype=wp.float
 @wp.kernel
 def _chebyshev_step(level: Level, d: wp.array(dtype=wp.float64), source: wp.array(dtype=wp.float64),
                     target: wp.array(dtype=wp.float64), keep: wp.float64, scale: wp.float64):
-    """One further step for every column: d = keep d + scale D^-1 (e_j - K source), target = source + d."""
+    """One further step for every column: d = keep d + scale D^-1 (e_j - K source), target = source + d.
+
+    Only the rows and columns of cells with inv_diag != 0 are computed: the others stand for zeros and are
+    never read (the coarsest solve skips them, and K's couplings to an empty neighbour are 0, so its entries
+    of ``source``, whatever finite value an earlier step left there, add nothing)."""
     cell, j = wp.tid()
     cells = level.diag.shape[0]
     k = cell * cells + j
     inv = level.inv_diag[cell]
-    if inv == wp.float64(0.0) or level.inv_diag[j] == wp.float64(0.0):  # an empty cell's row and column are 0
-        d[k] = wp.float64(0.0)
-        target[k] = wp.float64(0.0)
+    if inv == wp.float64(0.0) or level.inv_diag[j] == wp.float64(0.0):
         return
     e = wp.where(cell == j, wp.float64(1.0), wp.float64(0.0))
     step = keep * d[k] + scale * inv * (e - _grid_apply_at(level, cell, source, cells, j))
@@ -447,12 +451,16 @@ def _chebyshev_step(level: Level, d: wp.array(dtype=wp.float64), source: wp.arra
 @wp.kernel
 def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level):
     """y = S r on the coarsest grid (S the Chebyshev solve as a matrix, [cell * cells + j]): one block per cell,
-    its lanes share the row and the block sums it (on the CPU a block is one thread)."""
+    its lanes share the row and the block sums it (on the CPU a block is one thread). S is 0 in the rows and
+    columns of empty cells (inv_diag = 0) and they are not computed (:func:`_chebyshev_step`), so only the
+    others are read: y = 0 in an empty cell."""
     cell, lane = wp.tid()
     cells = level.diag.shape[0]
     s = wp.float64(0.0)
-    for j in range(lane, cells, wp.block_dim()):
-        s += solve[cell * cells + j] * level.r[j]
+    if level.inv_diag[cell] != wp.float64(0.0):  # the same for the whole block
+        for j in range(lane, cells, wp.block_dim()):
+            if level.inv_diag[j] != wp.float64(0.0):
+                s += solve[cell * cells + j] * level.r[j]
     total = wp.tile_sum(wp.tile(s))
     if lane == 0:
         level.y[cell] = total[0]
