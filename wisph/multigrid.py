@@ -12,9 +12,7 @@ Hierarchy (rebuilt every step, after the PPE is assembled):
   contains them; free-surface (Dirichlet) and inactive rows are identity rows coupled to nothing and belong
   to no aggregate;
 - each further level merges 2 x 2 (x 2) cells of the one below, until a grid has at most ``coarsest`` cells
-  (:data:`COARSEST_CELLS` by dimension unless given: in 2D a grid coarser than about 200 cells made the cycle
-  worse, not better; in 3D stopping at up to 1 500 cells, solved densely, saves an iteration in ten at
-  d0 = 0.01 m; benchmarks/RESULTS.md).
+  (:data:`COARSEST_CELLS` by dimension unless given; see "Why these choices").
 
 Every coarse matrix is the Galerkin product K_{l+1} = P^T K_l P with piecewise-constant P (a sum of the
 entries over pairs of aggregates), stored densely on its grid as a stencil of (2R + 1)^d coefficients per cell
@@ -71,10 +69,17 @@ Why these choices:
 - Chebyshev on the coarsest grid reduces its smoothest error far faster than Jacobi for the same number of
   sweeps: with 16 damped-Jacobi sweeps there, two cycles took 15 iterations at d0 = 0.014 m, with 16
   Chebyshev steps 13.
+- The coarsest grid's size (:data:`COARSEST_CELLS`): in 3D, up to 1 500 cells. At d0 = 0.01 m the hierarchy
+  then stops at a 1 029-cell grid instead of going on to a 176-cell one, and its 16 Chebyshev steps are closer
+  to an exact solve than a cycle through both: 9.33 iterations per step instead of 10.33 (the first three
+  steps of kleefsman_3d_fine, CPU). Its dense solve touches only the cells that hold a row (a quarter of
+  them), so it costs no more than the smaller one did. In 2D, 200: a larger coarsest grid made no
+  difference on dambreak_2d and cost 0.75 iterations on hydrostatic_2d.
 
 Measured on kleefsman_3d at d0 = 0.02 m (147 244 particles, cutoff 2h, a step at t = 0.01 s, tolerance 1e-6):
 omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16; two weighted grid
-cycles with the Chebyshev coarsest solve take 11, three 8.75 (the first four steps). See benchmarks/RESULTS.md
+cycles with the Chebyshev coarsest solve take 11, three 8.75 (the first four steps; 8.25 with the coarsest grid
+of up to 1 500 cells). See benchmarks/RESULTS.md
 for the sweeps. On the GPU the sums into coarse cells use atomics, so their order, and the last bits of M, vary
 from run to run (see the README on reproducibility).
 """
