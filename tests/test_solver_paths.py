@@ -156,8 +156,9 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     # steps on every unit residual (wisph.multigrid). S must equal coarsest_sweeps Chebyshev steps on D^-1 K
     # from zero (Saad, algorithm 12.1) computed here in numpy from the stored stencil, and applying S to a
     # residual must give S r. The stored coarsest matrix must be symmetric (a Galerkin product), which also
-    # checks the slot-major stencil layout. Tolerance 1e-10 relative: the same float64 operations summed in
-    # another order, over 16 steps.
+    # checks the slot-major stencil layout. The rows and columns of empty cells are neither computed nor read:
+    # whatever an earlier step left in them (here random values) must not reach S r, and an empty cell's y is 0.
+    # Tolerance 1e-10 relative: the same float64 operations summed in another order, over 16 steps.
     from wisph.multigrid import _coarsest_solve, chebyshev_coefficients
 
     run = Simulation(load_scene("hydrostatic_3d"), device="cpu")
@@ -177,12 +178,18 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     for keep, scale in steps[1:]:
         d = keep * d + scale * inv * (identity - k @ x)
         x = x + d
+    rng = np.random.default_rng(0)
+    for work in (multigrid._solve, multigrid._step, multigrid._iterate):  # stale entries of an earlier step
+        work.assign(rng.standard_normal(cells * cells))
+    multigrid._build_coarsest_solve()
     solve = multigrid._solve.numpy().reshape(cells, cells)
-    assert np.abs(solve - x).max() <= 1e-10 * np.abs(x).max()
-    r = np.random.default_rng(0).standard_normal(cells) * occupied
+    block = np.ix_(occupied, occupied)
+    assert np.abs(solve[block] - x[block]).max() <= 1e-10 * np.abs(x).max()
+    r = rng.standard_normal(cells)
     level.r.assign(r)
     wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level], block_dim=1, device=run.device)
-    assert np.allclose(level.y.numpy(), x @ r, rtol=1e-10, atol=1e-10 * np.abs(x @ r).max())
+    expected = x @ (r * occupied)
+    assert np.allclose(level.y.numpy(), expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
 
 
 def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
