@@ -42,8 +42,11 @@ M is symmetric and positive definite, so CG applies:
   t of V K_1 keeps prod_k (1 - tau_k t) <= 1. With over-correction on every grid V K_1 is not bounded by 2:
   measured on kleefsman_3d, t lies in [0.39, 1.80] at d0 = 0.02 m and in [0.30, 2.03] at d0 = 0.01 m, where
   two plain cycles (tau = 1, safe up to t = 2) would make M indefinite. The weights are the Chebyshev ones
-  for [``cycle_low``, ``cycle_high``] = [0.3, 2.5]: two of them are safe up to t = 2.8, and an odd number
+  for [``cycle_low``, ``cycle_high``] = [0.25, 2.0]: two of them are safe up to t = 2.25, and an odd number
   (three, the default) for every t >= 0, the product then falling below -1 past the interval, not above 1.
+  The interval is set by the iteration counts, not by the spectrum's ends: [0.25, 2.0] took 3-10 % fewer
+  iterations than [0.3, 2.5] on every case tried (2D and 3D, d0 = 0.02 and 0.01 m, at the start and in the
+  impact phase; benchmarks/RESULTS.md), so weighting for the bulk of the spectrum beats covering its tail.
 - The fine smoothing uses K~, K with its couplings rounded to float16 (:func:`wisph.ppe.smoother_row_product`;
   6 bytes per pair read instead of 8, 20 % off those two sweeps on the H100). Rounding keeps K~ symmetric (a_ij
   and a_ji are the same float32), and K~ is still a weakly diagonally dominant M-matrix to within the
@@ -516,7 +519,7 @@ class Multigrid:
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
                  omega: float = 0.9, coarsest: int | None = None, coarsest_sweeps: int = 16, correction: float = 1.5,
-                 cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.3, cycle_high: float = 2.5):
+                 cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.25, cycle_high: float = 2.0):
         self.device = wp.get_device(device)
         coarsest = COARSEST_CELLS[dimension] if coarsest is None else coarsest
         self.omega = wp.float64(omega)
