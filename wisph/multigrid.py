@@ -45,8 +45,9 @@ M is symmetric and positive definite, so CG applies:
   for [``cycle_low``, ``cycle_high``] = [0.25, 2.0]: two of them are safe up to t = 2.25, and an odd number
   (three, the default) for every t >= 0, the product then falling below -1 past the interval, not above 1.
   The interval is set by the iteration counts, not by the spectrum's ends: [0.25, 2.0] took 3-10 % fewer
-  iterations than [0.3, 2.5] on every case tried (2D and 3D, d0 = 0.02 and 0.01 m, at the start and in the
-  impact phase; benchmarks/RESULTS.md), so weighting for the bulk of the spectrum beats covering its tail.
+  iterations than [0.3, 2.5] (2D and 3D, d0 = 0.02 and 0.01 m, at the start and in the impact phase), and as
+  many at 0.014 m in the impact phase (benchmarks/RESULTS.md): weighting for the bulk of the spectrum beats
+  covering its tail.
 - The fine smoothing uses K~, K with its couplings rounded to float16 (:func:`wisph.ppe.smoother_row_product`;
   6 bytes per pair read instead of 8, 20 % off those two sweeps on the H100). Rounding keeps K~ symmetric (a_ij
   and a_ji are the same float32), and K~ is still a weakly diagonally dominant M-matrix to within the
