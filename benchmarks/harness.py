@@ -80,8 +80,8 @@ def iteration_bytes(simulation: Simulation) -> int:
     r read and cleared, y written (40 bytes); in the cells that hold a row, also the restriction's stencil of
     K D^-1, the post-smoothing's couplings K P, and r, t and the coarse r and y (48 bytes); between two cycles
     the first grid's diagonal in every cell and, in the occupied ones, its stencil, y, u and r (40 bytes); and
-    on the coarsest its solve matrix (8 bytes per cell pair). Empty cells' coefficients are never read, so they
-    are not counted.
+    on the coarsest its solve matrix (8 bytes per pair of cells that hold a row). Empty cells' coefficients are
+    never read, so they are not counted.
     """
     nl = simulation.step.ppe.pairs or simulation.step.neighbours.pairs
     pairs = int(nl.count.numpy().sum())
@@ -97,7 +97,7 @@ def iteration_bytes(simulation: Simulation) -> int:
         if len(multigrid.levels) > 1:
             cells, rows = occupancy[0]
             total += (multigrid.cycles - 1) * (8 * cells + rows * (8 * multigrid.stencils[0] + 40))
-        total += multigrid.cycles * 8 * occupancy[-1][0] ** 2
+        total += multigrid.cycles * 8 * occupancy[-1][1] ** 2
     return total
 
 
