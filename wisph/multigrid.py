@@ -424,13 +424,20 @@ def _grid_next_cycle(level: Level, first: int, weight: wp.float64):
         level.r[cell] = level.r[cell] - weight * _grid_apply(level, cell, level.y)
 
 
+@wp.func
+def _solved_pair(level: Level, cell: int, j: int) -> bool:
+    """Whether entry (cell, j) of the coarsest solve is computed and read: both cells hold a row (inv_diag != 0).
+    The others stand for zeros (see _chebyshev_step)."""
+    return level.inv_diag[cell] != wp.float64(0.0) and level.inv_diag[j] != wp.float64(0.0)
+
+
 @wp.kernel
 def _chebyshev_first(level: Level, scale: wp.float64, d: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64)):
     """The first Chebyshev step from zero on the coarsest grid, for the unit residual of every cell at once
     (column j, stored [cell * cells + j]): d = x = D^-1 e_j / theta."""
     cell, j = wp.tid()
-    if level.inv_diag[cell] == wp.float64(0.0) or level.inv_diag[j] == wp.float64(0.0):
-        return  # an empty cell's row and column: never read (see _chebyshev_step)
+    if not _solved_pair(level, cell, j):
+        return
     k = cell * level.diag.shape[0] + j
     value = wp.where(cell == j, scale * level.inv_diag[cell], wp.float64(0.0))
     d[k] = value
@@ -448,11 +455,10 @@ def _chebyshev_step(level: Level, d: wp.array(dtype=wp.float64), source: wp.arra
     cell, j = wp.tid()
     cells = level.diag.shape[0]
     k = cell * cells + j
-    inv = level.inv_diag[cell]
-    if inv == wp.float64(0.0) or level.inv_diag[j] == wp.float64(0.0):
+    if not _solved_pair(level, cell, j):
         return
     e = wp.where(cell == j, wp.float64(1.0), wp.float64(0.0))
-    step = keep * d[k] + scale * inv * (e - _grid_apply_at(level, cell, source, cells, j))
+    step = keep * d[k] + scale * level.inv_diag[cell] * (e - _grid_apply_at(level, cell, source, cells, j))
     d[k] = step
     target[k] = source[k] + step
 
