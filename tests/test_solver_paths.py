@@ -156,8 +156,9 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     # steps on every unit residual (wisph.multigrid). S must equal coarsest_sweeps Chebyshev steps on D^-1 K
     # from zero (Saad, algorithm 12.1) computed here in numpy from the stored stencil, and applying S to a
     # residual must give S r. The stored coarsest matrix must be symmetric (a Galerkin product), which also
-    # checks the slot-major stencil layout. The rows and columns of empty cells are neither computed nor read:
-    # whatever an earlier step left in them (here random values) must not reach S r, and an empty cell's y is 0.
+    # checks the slot-major stencil layout. Only the occupied cells' rows and columns are computed and read,
+    # the columns numbered in the order of the cells: whatever an earlier step left in the others (here random
+    # values) must not reach S r, and an empty cell's y is 0 (here it held a random value too).
     # Tolerance 1e-10 relative: the same float64 operations summed in another order, over 16 steps.
     from wisph.multigrid import _coarsest_solve, chebyshev_coefficients
 
@@ -169,7 +170,8 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     cells = multigrid.cells(level)
     k, _ = _grid_matrix(level, level.off, level.diag.numpy())
     occupied = level.diag.numpy() > 0
-    assert 10 < occupied.sum() <= cells
+    count = int(occupied.sum())
+    assert 10 < count < cells
     assert np.abs(k - k.T).max() <= 1e-12 * np.abs(k).max()
     inv = level.inv_diag.numpy()[:, None]
     steps = chebyshev_coefficients(multigrid.coarsest_sweeps, 0.02)
@@ -181,13 +183,18 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     rng = np.random.default_rng(0)
     for work in (multigrid._solve, multigrid._step, multigrid._iterate):  # stale entries of an earlier step
         work.assign(rng.standard_normal(cells * cells))
+    multigrid._occupied.assign(rng.integers(0, cells, cells))
     multigrid._build_coarsest_solve()
-    solve = multigrid._solve.numpy().reshape(cells, cells)
-    block = np.ix_(occupied, occupied)
-    assert np.abs(solve[block] - x[block]).max() <= 1e-10 * np.abs(x).max()
+    assert (multigrid._occupied.numpy()[:count] == np.flatnonzero(occupied)).all()
+    assert multigrid._rank.numpy()[-1] == count
+    solve = multigrid._solve.numpy().reshape(cells, cells)[occupied, :count]
+    block = x[np.ix_(occupied, occupied)]
+    assert np.abs(solve - block).max() <= 1e-10 * np.abs(x).max()
     r = rng.standard_normal(cells)
     level.r.assign(r)
-    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level], block_dim=1, device=run.device)
+    level.y.assign(rng.standard_normal(cells))
+    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, multigrid._rank, multigrid._occupied, level],
+              block_dim=1, device=run.device)
     expected = x @ (r * occupied)
     assert np.allclose(level.y.numpy(), expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
 

@@ -76,9 +76,11 @@ Why these choices:
 - The coarsest grid's size (:data:`COARSEST_CELLS`): in 3D, up to 1 500 cells. At d0 = 0.01 m the hierarchy
   then stops at a 1 029-cell grid instead of going on to a 176-cell one, and its 16 Chebyshev steps are closer
   to an exact solve than a cycle through both: 9.33 iterations per step instead of 10.33 (the first three
-  steps of kleefsman_3d_fine, CPU). Its dense solve touches only the cells that hold a row (a quarter of
-  them), so it costs no more than the smaller one did. In 2D, 200: a larger coarsest grid made no
-  difference on dambreak_2d and cost 0.75 iterations on hydrostatic_2d.
+  steps of kleefsman_3d_fine, CPU; 8.2 instead of 9.0 over the impact phase of the 6 s run on the GPU). Its
+  dense solve works on a list of the cells that hold a row (a quarter of them), numbered once per step, so
+  that it reads only their rows and columns (a test of each cell's row in the loop over all of them made
+  it 3 times as slow as the 176-cell grid's, benchmarks/RESULTS.md). In 2D, 200: a larger coarsest grid
+  made no difference on dambreak_2d and cost 0.75 iterations on hydrostatic_2d.
 
 Measured on kleefsman_3d at d0 = 0.02 m (147 244 particles, cutoff 2h, a step at t = 0.01 s, tolerance 1e-6):
 omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16; two weighted grid
@@ -424,61 +426,83 @@ def _grid_next_cycle(level: Level, first: int, weight: wp.float64):
         level.r[cell] = level.r[cell] - weight * _grid_apply(level, cell, level.y)
 
 
-@wp.func
-def _solved_pair(level: Level, cell: int, j: int) -> bool:
-    """Whether entry (cell, j) of the coarsest solve is computed and read: both cells hold a row (inv_diag != 0).
-    The others stand for zeros (see _chebyshev_step)."""
-    return level.inv_diag[cell] != wp.float64(0.0) and level.inv_diag[j] != wp.float64(0.0)
+# The coarsest solve works on the cells that hold a row only, numbered in order: ``rank`` is the inclusive count
+# of such cells up to each cell (so rank[cells - 1] of them in all, and an occupied cell's number is its rank - 1)
+# and ``occupied`` lists them, the first rank[cells - 1] entries; both are rebuilt with the matrices. Its matrices
+# are stored [cell * cells + b], a row per cell of the grid (the stencil reads the neighbours' rows) and a column
+# per occupied cell b.
+
+@wp.kernel
+def _row_flags(level: Level, flags: wp.array(dtype=wp.int32)):
+    cell = wp.tid()
+    flags[cell] = wp.where(level.inv_diag[cell] != wp.float64(0.0), 1, 0)
 
 
 @wp.kernel
-def _chebyshev_first(level: Level, scale: wp.float64, d: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64)):
-    """The first Chebyshev step from zero on the coarsest grid, for the unit residual of every cell at once
-    (column j, stored [cell * cells + j]): d = x = D^-1 e_j / theta."""
-    cell, j = wp.tid()
-    if not _solved_pair(level, cell, j):
+def _row_list(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32)):
+    cell = wp.tid()
+    if level.inv_diag[cell] != wp.float64(0.0):
+        occupied[rank[cell] - 1] = cell
+
+
+@wp.kernel
+def _chebyshev_first(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32),
+                     scale: wp.float64, d: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64)):
+    """The first Chebyshev step from zero on the coarsest grid, for the unit residual of every occupied cell at
+    once (column b for the b-th occupied cell): d = x = D^-1 e_b / theta, in the occupied rows."""
+    a, b = wp.tid()
+    count = rank[rank.shape[0] - 1]
+    if a >= count or b >= count:
         return
-    k = cell * level.diag.shape[0] + j
-    value = wp.where(cell == j, scale * level.inv_diag[cell], wp.float64(0.0))
+    cell = occupied[a]
+    k = cell * level.diag.shape[0] + b
+    value = wp.where(a == b, scale * level.inv_diag[cell], wp.float64(0.0))
     d[k] = value
     x[k] = value
 
 
 @wp.kernel
-def _chebyshev_step(level: Level, d: wp.array(dtype=wp.float64), source: wp.array(dtype=wp.float64),
+def _chebyshev_step(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32),
+                    d: wp.array(dtype=wp.float64), source: wp.array(dtype=wp.float64),
                     target: wp.array(dtype=wp.float64), keep: wp.float64, scale: wp.float64):
-    """One further step for every column: d = keep d + scale D^-1 (e_j - K source), target = source + d.
+    """One further step for every column: d = keep d + scale D^-1 (e_b - K source), target = source + d.
 
-    Only the rows and columns of cells with inv_diag != 0 are computed: the others stand for zeros and are
-    never read (the coarsest solve skips them, and K's couplings to an empty neighbour are 0, so its entries
-    of ``source``, whatever finite value an earlier step left there, add nothing)."""
-    cell, j = wp.tid()
-    cells = level.diag.shape[0]
-    k = cell * cells + j
-    if not _solved_pair(level, cell, j):
+    Only the occupied rows and the columns of occupied cells are computed: the solve reads no others, and K's
+    couplings to an empty neighbour are 0, so an empty row of ``source``, whatever finite value an earlier step
+    left there, adds nothing."""
+    a, b = wp.tid()
+    count = rank[rank.shape[0] - 1]
+    if a >= count or b >= count:
         return
-    e = wp.where(cell == j, wp.float64(1.0), wp.float64(0.0))
-    step = keep * d[k] + scale * level.inv_diag[cell] * (e - _grid_apply_at(level, cell, source, cells, j))
+    cell = occupied[a]
+    cells = level.diag.shape[0]
+    k = cell * cells + b
+    e = wp.where(a == b, wp.float64(1.0), wp.float64(0.0))
+    step = keep * d[k] + scale * level.inv_diag[cell] * (e - _grid_apply_at(level, cell, source, cells, b))
     d[k] = step
     target[k] = source[k] + step
 
 
 @wp.kernel
-def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level):
-    """y = S r on the coarsest grid (S the Chebyshev solve as a matrix, [cell * cells + j]): one block per cell,
-    its lanes share the row and the block sums it (on the CPU a block is one thread). S is 0 in the rows and
-    columns of empty cells (inv_diag = 0) and they are not computed (:func:`_chebyshev_step`), so only the
-    others are read: y = 0 in an empty cell."""
-    cell, lane = wp.tid()
+def _coarsest_solve(solve: wp.array(dtype=wp.float64), rank: wp.array(dtype=wp.int32),
+                    occupied: wp.array(dtype=wp.int32), level: Level):
+    """y = S r on the coarsest grid (S the Chebyshev solve as a matrix, :func:`_chebyshev_step`): one block per
+    occupied cell, its lanes share the row's columns and the block sums them (on the CPU a block is one thread);
+    block ``a`` also sets y = 0 in cell a if that cell is empty."""
+    a, lane = wp.tid()
     cells = level.diag.shape[0]
+    count = rank[cells - 1]
     s = wp.float64(0.0)
-    if level.inv_diag[cell] != wp.float64(0.0):  # the same for the whole block
-        for j in range(lane, cells, wp.block_dim()):
-            if level.inv_diag[j] != wp.float64(0.0):
-                s += solve[cell * cells + j] * level.r[j]
+    if a < count:  # the same for the whole block
+        row = occupied[a] * cells
+        for b in range(lane, count, wp.block_dim()):
+            s += solve[row + b] * level.r[occupied[b]]
     total = wp.tile_sum(wp.tile(s))
     if lane == 0:
-        level.y[cell] = total[0]
+        if a < count:
+            level.y[occupied[a]] = total[0]
+        if level.inv_diag[a] == wp.float64(0.0):
+            level.y[a] = wp.float64(0.0)
 
 
 def cycle_weights(cycles: int, low: float, high: float) -> list[float]:
@@ -568,6 +592,9 @@ class Multigrid:
         # the coarsest solve as a matrix S (cells x cells), and the Chebyshev steps' work matrices
         self._solve, self._step, self._iterate = (wp.zeros(cells * cells, dtype=wp.float64, device=self.device)
                                                   for _ in range(3))
+        # its occupied cells: a flag per cell, their inclusive count and their list (see _row_list)
+        self._flags, self._rank, self._occupied = (wp.zeros(cells, dtype=wp.int32, device=self.device)
+                                                   for _ in range(3))
         self._lanes = 32 if self.device.is_cuda else 1  # threads per row of the coarsest solve
 
     def _level(self, dims, reaches, coarsest: bool) -> Level:
@@ -609,16 +636,21 @@ class Multigrid:
 
     def _build_coarsest_solve(self) -> None:
         """S, the map r -> y of ``coarsest_sweeps`` Chebyshev steps from zero on the coarsest grid
-        (:func:`chebyshev_coefficients`): the steps run on the unit residuals of all its cells at once, so that
-        each grid cycle then solves the coarsest grid in one launch instead of one per step."""
+        (:func:`chebyshev_coefficients`): the steps run on the unit residuals of all its occupied cells at once,
+        so that each grid cycle then solves the coarsest grid in one launch instead of one per step. The list of
+        occupied cells comes first (:func:`_row_list`); only their rows and columns are computed and read."""
         dev, last = self.device, self.levels[-1]
         cells = self.cells(last)
+        rows = [last, self._rank, self._occupied]
+        wp.launch(_row_flags, dim=cells, inputs=[last, self._flags], device=dev)
+        wp.utils.array_scan(self._flags, self._rank, inclusive=True)
+        wp.launch(_row_list, dim=cells, inputs=rows, device=dev)
         source, target = self._iterate, self._solve
-        wp.launch(_chebyshev_first, dim=[cells, cells], inputs=[last, wp.float64(self._chebyshev[0][1]), self._step,
+        wp.launch(_chebyshev_first, dim=[cells, cells], inputs=[*rows, wp.float64(self._chebyshev[0][1]), self._step,
                                                               source], device=dev)
         for keep, scale in self._chebyshev[1:]:  # an odd count of steps: the last lands in S
             wp.launch(_chebyshev_step, dim=[cells, cells],
-                      inputs=[last, self._step, source, target, wp.float64(keep), wp.float64(scale)], device=dev)
+                      inputs=[*rows, self._step, source, target, wp.float64(keep), wp.float64(scale)], device=dev)
             source, target = target, source
 
     def apply(self, pairs: Pairs, smoother: tuple, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array,
@@ -652,8 +684,8 @@ class Multigrid:
         for fine, coarse in zip(levels, levels[1:]):
             launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse, omega], device=dev)
         last = levels[-1]
-        launch(_coarsest_solve, dim=[self.cells(last), self._lanes], inputs=[self._solve, last],
-               block_dim=self._lanes, device=dev)
+        launch(_coarsest_solve, dim=[self.cells(last), self._lanes],
+               inputs=[self._solve, self._rank, self._occupied, last], block_dim=self._lanes, device=dev)
         for fine, coarse in zip(reversed(levels[:-1]), reversed(levels[1:])):
             clear = last_cycle or fine is not levels[0]
             launch(_grid_postsmooth, dim=self.cells(fine),
