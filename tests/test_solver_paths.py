@@ -7,6 +7,7 @@ pressure and positions. On the GPU, benchmarks/harness.py makes the same compari
 """
 
 import numpy as np
+import pytest
 import warp as wp
 
 from wisph.scenes import load_scene
@@ -151,7 +152,8 @@ def _grid_matrix(level, off, diag):
     return k, coords
 
 
-def test_coarsest_solve_matrix_is_the_chebyshev_steps():
+@pytest.mark.parametrize("threads", [None, 7])
+def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
     # Each grid cycle solves the coarsest grid with one matrix S, built once per step by running the Chebyshev
     # steps on every unit residual (wisph.multigrid). S must equal coarsest_sweeps Chebyshev steps on D^-1 K
     # from zero (Saad, algorithm 12.1) computed here in numpy from the stored stencil, and applying S to a
@@ -159,8 +161,14 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps():
     # checks the slot-major stencil layout. Only the occupied cells' rows and columns are computed and read,
     # the columns numbered in the order of the cells: whatever an earlier step left in the others (here random
     # values) must not reach S r, and an empty cell's y is 0 (here it held a random value too).
+    # The build's launch walks the entries with a fixed number of threads: the default (one entry or none per
+    # thread here), and 7, so that each thread takes many.
     # Tolerance 1e-10 relative: the same float64 operations summed in another order, over 16 steps.
+    from wisph import multigrid as multigrid_module
     from wisph.multigrid import _coarsest_solve, chebyshev_coefficients
+
+    if threads is not None:
+        monkeypatch.setattr(multigrid_module, "CHEBYSHEV_THREADS", threads)
 
     run = Simulation(load_scene("hydrostatic_3d"), device="cpu")
     run.advance()

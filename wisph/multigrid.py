@@ -26,9 +26,10 @@ scaled by ``correction``, the same smoothing after. The first grid's correction 
 over the grids (the same pieces, level by level), each on the residual the earlier ones left. The coarsest
 grid is solved by ``coarsest_sweeps`` steps of Chebyshev iteration on D^-1 K over [``coarsest_low``, 2]
 (:func:`chebyshev_coefficients`), started from zero; being linear in r, those steps are run once per step on
-the unit residuals of all its cells, and each cycle applies the resulting matrix in one launch. On every other
-grid a cycle runs two kernels, not four: the restriction forms the pre-smoothed x's K x as omega K D^-1 r, from
-a stored stencil of K D^-1, and the post-smoothing forms the prolonged x's as that plus c (K P) y_coarse, from
+the unit residuals of all its occupied cells (those that hold a row), and each cycle applies the resulting
+matrix in one launch, on those cells only. On every other grid a cycle runs two kernels, not four: the
+restriction forms the pre-smoothed x's K x as omega K D^-1 r, from a stored stencil of K D^-1, and the
+post-smoothing forms the prolonged x's as that plus c (K P) y_coarse, from
 a cell's (R + 1)^d couplings to the coarse cells around it (8 in 3D against the 27 of K's stencil); both are
 rebuilt with the matrices, once per step.
 
@@ -104,6 +105,9 @@ wp.set_module_options({"enable_backward": False})
 
 # the most cells of the coarsest grid, by dimension (module docstring)
 COARSEST_CELLS = {2: 200, 3: 1500}
+# threads of a launch of the coarsest solve's Chebyshev build, which walk its occupied² entries: a launch over
+# all cells² entries, most of them empty, cost more in exits than the work (benchmarks/RESULTS.md, session 13)
+CHEBYSHEV_THREADS = 65536
 
 
 @wp.struct
@@ -447,40 +451,42 @@ def _row_list(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(d
 
 @wp.kernel
 def _chebyshev_first(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32),
-                     scale: wp.float64, d: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64)):
+                     threads: int, scale: wp.float64, d: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64)):
     """The first Chebyshev step from zero on the coarsest grid, for the unit residual of every occupied cell at
-    once (column b for the b-th occupied cell): d = x = D^-1 e_b / theta, in the occupied rows."""
-    a, b = wp.tid()
+    once (column b for the b-th occupied cell): d = x = D^-1 e_b / theta, in the occupied rows. The ``threads``
+    of the launch walk the count² entries (a, b), b fastest, ``threads`` apart."""
     count = rank[rank.shape[0] - 1]
-    if a >= count or b >= count:
-        return
-    cell = occupied[a]
-    k = cell * level.diag.shape[0] + b
-    value = wp.where(a == b, scale * level.inv_diag[cell], wp.float64(0.0))
-    d[k] = value
-    x[k] = value
+    for entry in range(wp.tid(), count * count, threads):
+        a = entry // count
+        b = entry - a * count
+        cell = occupied[a]
+        k = cell * level.diag.shape[0] + b
+        value = wp.where(a == b, scale * level.inv_diag[cell], wp.float64(0.0))
+        d[k] = value
+        x[k] = value
 
 
 @wp.kernel
-def _chebyshev_step(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32),
+def _chebyshev_step(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32), threads: int,
                     d: wp.array(dtype=wp.float64), source: wp.array(dtype=wp.float64),
                     target: wp.array(dtype=wp.float64), keep: wp.float64, scale: wp.float64):
-    """One further step for every column: d = keep d + scale D^-1 (e_b - K source), target = source + d.
+    """One further step for every column: d = keep d + scale D^-1 (e_b - K source), target = source + d, over
+    the entries as in :func:`_chebyshev_first`.
 
     Only the occupied rows and the columns of occupied cells are computed: the solve reads no others, and K's
     couplings to an empty neighbour are 0, so an empty row of ``source``, whatever finite value an earlier step
     left there, adds nothing."""
-    a, b = wp.tid()
     count = rank[rank.shape[0] - 1]
-    if a >= count or b >= count:
-        return
-    cell = occupied[a]
     cells = level.diag.shape[0]
-    k = cell * cells + b
-    e = wp.where(a == b, wp.float64(1.0), wp.float64(0.0))
-    step = keep * d[k] + scale * level.inv_diag[cell] * (e - _grid_apply_at(level, cell, source, cells, b))
-    d[k] = step
-    target[k] = source[k] + step
+    for entry in range(wp.tid(), count * count, threads):
+        a = entry // count
+        b = entry - a * count
+        cell = occupied[a]
+        k = cell * cells + b
+        e = wp.where(a == b, wp.float64(1.0), wp.float64(0.0))
+        step = keep * d[k] + scale * level.inv_diag[cell] * (e - _grid_apply_at(level, cell, source, cells, b))
+        d[k] = step
+        target[k] = source[k] + step
 
 
 @wp.kernel
@@ -645,12 +651,14 @@ class Multigrid:
         wp.launch(_row_flags, dim=cells, inputs=[last, self._flags], device=dev)
         wp.utils.array_scan(self._flags, self._rank, inclusive=True)
         wp.launch(_row_list, dim=cells, inputs=rows, device=dev)
+        threads = min(cells * cells, CHEBYSHEV_THREADS)
         source, target = self._iterate, self._solve
-        wp.launch(_chebyshev_first, dim=[cells, cells], inputs=[*rows, wp.float64(self._chebyshev[0][1]), self._step,
-                                                              source], device=dev)
+        wp.launch(_chebyshev_first, dim=threads, inputs=[*rows, threads, wp.float64(self._chebyshev[0][1]), self._step,
+                                                       source], device=dev)
         for keep, scale in self._chebyshev[1:]:  # an odd count of steps: the last lands in S
-            wp.launch(_chebyshev_step, dim=[cells, cells],
-                      inputs=[*rows, self._step, source, target, wp.float64(keep), wp.float64(scale)], device=dev)
+            wp.launch(_chebyshev_step, dim=threads,
+                      inputs=[*rows, threads, self._step, source, target, wp.float64(keep), wp.float64(scale)],
+                      device=dev)
             source, target = target, source
 
     def apply(self, pairs: Pairs, smoother: tuple, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array,
