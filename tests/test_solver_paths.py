@@ -160,7 +160,7 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
     # residual must give S r. The stored coarsest matrix must be symmetric (a Galerkin product), which also
     # checks the slot-major stencil layout. Only the occupied cells' rows and columns are computed and read,
     # the columns numbered in the order of the cells: whatever an earlier step left in the others (here random
-    # values) must not reach S r, and an empty cell's y is 0 (here it held a random value too).
+    # values) must not reach S r, and an empty cell's y is 0 (here it held a random value before the build too).
     # The build's launch walks the entries with a fixed number of threads: the default (one entry or none per
     # thread here), and 7, so that each thread takes many.
     # Tolerance 1e-10 relative: the same float64 operations summed in another order, over 16 steps.
@@ -192,6 +192,7 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
     for work in (multigrid._solve, multigrid._step, multigrid._iterate):  # stale entries of an earlier step
         work.assign(rng.standard_normal(cells * cells))
     multigrid._occupied.assign(rng.integers(0, cells, cells))
+    level.y.assign(rng.standard_normal(cells))
     multigrid._build_coarsest_solve()
     assert (multigrid._occupied.numpy()[:count] == np.flatnonzero(occupied)).all()
     assert multigrid._rank.numpy()[-1] == count
@@ -200,7 +201,6 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
     assert np.abs(solve - block).max() <= 1e-10 * np.abs(x).max()
     r = rng.standard_normal(cells)
     level.r.assign(r)
-    level.y.assign(rng.standard_normal(cells))
     wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, multigrid._rank, multigrid._occupied, level],
               block_dim=1, device=run.device)
     expected = x @ (r * occupied)

@@ -444,9 +444,19 @@ def _row_flags(level: Level, flags: wp.array(dtype=wp.int32)):
 
 @wp.kernel
 def _row_list(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32)):
+    """The list of occupied cells; y = 0 in the empty ones, which the solve then leaves as they are for the step."""
     cell = wp.tid()
     if level.inv_diag[cell] != wp.float64(0.0):
         occupied[rank[cell] - 1] = cell
+    else:
+        level.y[cell] = wp.float64(0.0)
+
+
+@wp.func
+def _solve_entry(entry: int, count: int, occupied: wp.array(dtype=wp.int32)) -> wp.vec3i:
+    """Entry ``entry`` of the count² that the Chebyshev build walks, b fastest: (a, b, the a-th occupied cell)."""
+    a = entry // count
+    return wp.vec3i(a, entry - a * count, occupied[a])
 
 
 @wp.kernel
@@ -457,11 +467,10 @@ def _chebyshev_first(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.
     of the launch walk the count² entries (a, b), b fastest, ``threads`` apart."""
     count = rank[rank.shape[0] - 1]
     for entry in range(wp.tid(), count * count, threads):
-        a = entry // count
-        b = entry - a * count
-        cell = occupied[a]
-        k = cell * level.diag.shape[0] + b
-        value = wp.where(a == b, scale * level.inv_diag[cell], wp.float64(0.0))
+        e = _solve_entry(entry, count, occupied)
+        cell = e[2]
+        k = cell * level.diag.shape[0] + e[1]
+        value = wp.where(e[0] == e[1], scale * level.inv_diag[cell], wp.float64(0.0))
         d[k] = value
         x[k] = value
 
@@ -479,12 +488,11 @@ def _chebyshev_step(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.a
     count = rank[rank.shape[0] - 1]
     cells = level.diag.shape[0]
     for entry in range(wp.tid(), count * count, threads):
-        a = entry // count
-        b = entry - a * count
-        cell = occupied[a]
-        k = cell * cells + b
-        e = wp.where(a == b, wp.float64(1.0), wp.float64(0.0))
-        step = keep * d[k] + scale * level.inv_diag[cell] * (e - _grid_apply_at(level, cell, source, cells, b))
+        e = _solve_entry(entry, count, occupied)
+        cell = e[2]
+        k = cell * cells + e[1]
+        unit = wp.where(e[0] == e[1], wp.float64(1.0), wp.float64(0.0))
+        step = keep * d[k] + scale * level.inv_diag[cell] * (unit - _grid_apply_at(level, cell, source, cells, e[1]))
         d[k] = step
         target[k] = source[k] + step
 
@@ -493,8 +501,8 @@ def _chebyshev_step(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.a
 def _coarsest_solve(solve: wp.array(dtype=wp.float64), rank: wp.array(dtype=wp.int32),
                     occupied: wp.array(dtype=wp.int32), level: Level):
     """y = S r on the coarsest grid (S the Chebyshev solve as a matrix, :func:`_chebyshev_step`): one block per
-    occupied cell, its lanes share the row's columns and the block sums them (on the CPU a block is one thread);
-    block ``a`` also sets y = 0 in cell a if that cell is empty."""
+    occupied cell, its lanes share the row's columns and the block sums them (on the CPU a block is one thread).
+    The empty cells' y was set to 0 with the list (:func:`_row_list`)."""
     a, lane = wp.tid()
     cells = level.diag.shape[0]
     count = rank[cells - 1]
@@ -504,11 +512,8 @@ def _coarsest_solve(solve: wp.array(dtype=wp.float64), rank: wp.array(dtype=wp.i
         for b in range(lane, count, wp.block_dim()):
             s += solve[row + b] * level.r[occupied[b]]
     total = wp.tile_sum(wp.tile(s))
-    if lane == 0:
-        if a < count:
-            level.y[occupied[a]] = total[0]
-        if level.inv_diag[a] == wp.float64(0.0):
-            level.y[a] = wp.float64(0.0)
+    if lane == 0 and a < count:
+        level.y[occupied[a]] = total[0]
 
 
 def cycle_weights(cycles: int, low: float, high: float) -> list[float]:
