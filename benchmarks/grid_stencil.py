@@ -9,7 +9,13 @@ written five ways, each timed per launch inside a captured CUDA graph of 50 laun
 - slot-major, the 3 x 3 x 3 loop unrolled, without a branch, neighbour indices clamped into the grid: the
   library's own ``_grid_apply``;
 - slot-major, unrolled, with the branch;
-- one 32-lane block per cell, a lane per coefficient, summed by the block.
+- one 32-lane block per cell, a lane per coefficient, summed by the block;
+- the library's product over a list of the cells that hold a row, one thread per listed cell (a launch of
+  ``active`` threads, not ``cells``), with the coefficients where they are;
+- the same with the coefficients stored by list position, ``[s * active + b]``.
+
+The two list columns test whether a launch over a mostly empty grid costs by the cells it launches (waves of
+blocks, each waiting on its loads) or by the cells that hold a row.
 
 and the coarsest grid's solve as a dense matrix (one thread, or one 32-lane block, per row). Apart from the
 library's, the kernels are the alternatives measured; each result is checked against the first.
@@ -51,6 +57,34 @@ def k_library(level: Level, v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.
     cell = wp.tid()
     if level.diag[cell] != wp.float64(0.0):
         y[cell] = _grid_apply(level, cell, v)
+
+
+@wp.kernel
+def k_listed(level: Level, occupied: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.float64),
+             y: wp.array(dtype=wp.float64)):
+    """The library's product in the listed cells only."""
+    cell = occupied[wp.tid()]
+    y[cell] = _grid_apply(level, cell, v)
+
+
+@wp.kernel
+def k_listed_compact(level: Level, occupied: wp.array(dtype=wp.int32), v: wp.array(dtype=wp.float64),
+                     y: wp.array(dtype=wp.float64)):
+    """The same with ``level.off`` stored by list position, [s * active + b] (unrolled, no branch)."""
+    b = wp.tid()
+    cell = occupied[b]
+    active = occupied.shape[0]
+    dims = level.dims
+    c = _coords(cell, dims)
+    hi = dims - wp.vec3i(1, 1, 1)
+    s = level.diag[cell] * v[cell]
+    for dx in range(3):
+        ix = wp.clamp(c[0] + dx - 1, 0, hi[0]) * dims[1]
+        for dy in range(3):
+            iy = (ix + wp.clamp(c[1] + dy - 1, 0, hi[1])) * dims[2]
+            for dz in range(3):
+                s += level.off[((dx * 3 + dy) * 3 + dz) * active + b] * v[iy + wp.clamp(c[2] + dz - 1, 0, hi[2])]
+    y[cell] = s
 
 
 @wp.kernel
@@ -161,13 +195,15 @@ def main():
         dims = [(d + 1) // 2 for d in dims]
     print(f"{device.name}, warp {wp.__version__}; us per launch in a captured graph of 50")
     print("| cells | active | cell-major, loop + branch (before) | slot-major, loop + branch | "
-          "slot-major, unrolled, no branch (the library's) | slot-major, unrolled + branch | warp per cell |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+          "slot-major, unrolled, no branch (the library's) | slot-major, unrolled + branch | warp per cell | "
+          "list of the active cells | list, coefficients by list position |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     reach = wp.vec3i(1, 1, 1)
     for g in grids:
         row = []
         dims = wp.vec3i(*g)
-        for variant in ("cell-major", "slot-major", "library", "unrolled + branch", "warp per cell"):
+        for variant in ("cell-major", "slot-major", "library", "unrolled + branch", "warp per cell", "listed",
+                        "listed, compact"):
             diag, off, v, y, active = make_level(g, 0.4, device, aos=variant == "cell-major")
             cells = diag.shape[0]
             dim, block_dim, kernel, inputs = cells, 256, k_soa_static_branch, [dims, reach, diag, off, v, y]
@@ -180,6 +216,16 @@ def main():
                 kernel, inputs = k_library, [level, v, y]
             elif variant == "warp per cell":
                 dim, block_dim, kernel = [cells, 32], 32, k_warp_per_cell
+            elif variant.startswith("listed"):
+                listed = np.flatnonzero(diag.numpy() != 0.0)
+                level = Level()
+                level.dims, level.reach, level.diag, level.off = dims, reach, diag, off
+                if variant == "listed, compact":
+                    level.off = wp.array(off.numpy().reshape(27, cells)[:, listed].ravel(), dtype=wp.float64,
+                                         device=device)
+                dim = len(listed)
+                kernel = k_listed if variant == "listed" else k_listed_compact
+                inputs = [level, wp.array(listed.astype(np.int32), dtype=wp.int32, device=device), v, y]
             row.append(timed_graph(device, lambda: wp.launch(kernel, dim=dim, inputs=inputs, block_dim=block_dim,
                                                              device=device)))
             if variant == "cell-major":
