@@ -76,12 +76,12 @@ def iteration_bytes(simulation: Simulation) -> int:
     from values already read. The multigrid cycle (wisph.multigrid) adds two more sweeps over the pairs
     (restriction residual and post-smoothing, which also sums r.z and r.r) with an int32 index and a float16
     coupling per pair and 96 bytes per row for its vectors; for each of its grid cycles, on every grid but the
-    coarsest, as the kernels read and write (8 bytes a value): in every cell the diagonal and inverse diagonal,
-    r read and cleared, y written (40 bytes); in the cells that hold a row, also the restriction's stencil of
-    K D^-1, the post-smoothing's couplings K P, and r, t and the coarse r and y (48 bytes); between two cycles
-    the first grid's diagonal in every cell and, in the occupied ones, its stencil, y, u and r (40 bytes); and
-    on the coarsest its solve matrix (8 bytes per pair of cells that hold a row). Empty cells' coefficients are
-    never read, so they are not counted.
+    coarsest, as the kernels read and write (8 bytes a value) in the listed cells, those that hold a row (the
+    kernels walk the grid's list; empty cells are not touched): the restriction's list entry (4), stencil of
+    K D^-1, r, t and the coarse r (24), the post-smoothing's list entry (4), couplings K P, inverse diagonal, r
+    read and cleared, t, the coarse y and y (48); between two cycles the first grid's list entry, diagonal,
+    stencil, y, u and r (52 bytes with its stencil's 8 each); and on the coarsest its solve matrix (8 bytes per
+    pair of cells that hold a row).
     """
     nl = simulation.step.ppe.pairs or simulation.step.neighbours.pairs
     pairs = int(nl.count.numpy().sum())
@@ -91,12 +91,11 @@ def iteration_bytes(simulation: Simulation) -> int:
     if multigrid is not None:
         total += 2 * 6 * pairs + 96 * n
         occupancy = grid_occupancy(multigrid)
-        for level, stencil, (cells, rows) in zip(multigrid.levels[:-1], multigrid.stencils, occupancy):
+        for level, stencil, (_, rows) in zip(multigrid.levels[:-1], multigrid.stencils, occupancy):
             coupling = math.prod(level.reach[axis] + 1 for axis in range(3))
-            total += multigrid.cycles * (40 * cells + rows * (8 * (stencil + coupling) + 48))
+            total += multigrid.cycles * rows * (8 * (stencil + coupling) + 80)
         if len(multigrid.levels) > 1:
-            cells, rows = occupancy[0]
-            total += (multigrid.cycles - 1) * (8 * cells + rows * (8 * multigrid.stencils[0] + 40))
+            total += (multigrid.cycles - 1) * occupancy[0][1] * (8 * multigrid.stencils[0] + 52)
         total += multigrid.cycles * 8 * occupancy[-1][1] ** 2
     return total
 

@@ -97,6 +97,31 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
     assert lam.max() / lam.min() < textbook.max() / textbook.min()
 
 
+def test_grid_cycle_walks_its_lists_whole_at_any_launch_width():
+    # The grids' cycle kernels walk each grid's list of occupied cells with a launch of a fitted width
+    # (wisph.multigrid.Multigrid._fit_launches: a quarter more than the last count, so that one thread takes one
+    # cell). A count that grew past the width must still be walked whole: z = M r with 7 threads per grid, each
+    # taking many cells, must equal z with the fitted widths. Tolerance 1e-12 relative: the same sums, added
+    # into the coarse cells in another order.
+    run = Simulation(load_scene("kleefsman_3d", {"particles.spacing": 0.04}), device="cpu")  # two grids and the coarsest
+    run.advance()
+    run.advance()  # the second build fits the widths to the first one's counts
+    ppe, n = run.step.ppe, run.particles.n
+    multigrid = ppe.multigrid
+    counts = multigrid._counts.numpy()
+    fitted = multigrid.widths[:-1]  # the grids above the coarsest
+    assert len(fitted) > 1 and all(count <= width < multigrid.cells(level)
+                                   for count, width, level in zip(counts, fitted, multigrid.levels))
+    r = wp.array(np.random.default_rng(3).standard_normal(n), dtype=wp.float64, device=run.device)
+    z, z_narrow = (wp.zeros(n, dtype=wp.float64, device=run.device) for _ in range(2))
+    ppe.apply_preconditioner(r, z)
+    multigrid.widths = [7] * len(multigrid.widths)
+    ppe.apply_preconditioner(r, z_narrow)
+    expected = z.numpy()
+    assert np.abs(expected).max() > 0.0
+    assert np.abs(z_narrow.numpy() - expected).max() <= 1e-12 * np.abs(expected).max()
+
+
 def test_a_step_whose_neighbour_list_lacked_slots_is_repeated():
     # The step reads nothing back before the PPE solve; a neighbour list that lacked slots is found after it
     # (NeighbourList.complete), grows, and the step runs again. With too few slots forced on one run, both runs
@@ -191,18 +216,18 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
     rng = np.random.default_rng(0)
     for work in (multigrid._solve, multigrid._step, multigrid._iterate):  # stale entries of an earlier step
         work.assign(rng.standard_normal(cells * cells))
-    multigrid._occupied.assign(rng.integers(0, cells, cells))
+    level.rows.assign(rng.integers(0, cells, cells))
     level.y.assign(rng.standard_normal(cells))
+    multigrid._list_rows()
     multigrid._build_coarsest_solve()
-    assert (multigrid._occupied.numpy()[:count] == np.flatnonzero(occupied)).all()
-    assert multigrid._rank.numpy()[-1] == count
+    assert (level.rows.numpy()[:count] == np.flatnonzero(occupied)).all() and (level.rows.numpy()[count:] == -1).all()
+    assert level.rank.numpy()[-1] == count
     solve = multigrid._solve.numpy().reshape(cells, cells)[occupied, :count]
     block = x[np.ix_(occupied, occupied)]
     assert np.abs(solve - block).max() <= 1e-10 * np.abs(x).max()
     r = rng.standard_normal(cells)
     level.r.assign(r)
-    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, multigrid._rank, multigrid._occupied, level],
-              block_dim=1, device=run.device)
+    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level], block_dim=1, device=run.device)
     expected = x @ (r * occupied)
     assert np.allclose(level.y.numpy(), expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
 

@@ -31,7 +31,10 @@ matrix in one launch, on those cells only. On every other grid a cycle runs two 
 restriction forms the pre-smoothed x's K x as omega K D^-1 r, from a stored stencil of K D^-1, and the
 post-smoothing forms the prolonged x's as that plus c (K P) y_coarse, from
 a cell's (R + 1)^d couplings to the coarse cells around it (8 in 3D against the 27 of K's stencil); both are
-rebuilt with the matrices, once per step.
+rebuilt with the matrices, once per step. Every grid's cells that hold a row are listed once per step, and the
+cycle's kernels walk those lists with launches fitted to their length, not the grids: at d0 = 0.01 m 81 % of
+the first grid's cells are empty, and a launch over all of them took as long as its blocks' turns on the SMs,
+each waiting on its loads, not as its bytes (benchmarks/RESULTS.md).
 
 M is symmetric and positive definite, so CG applies:
 
@@ -108,6 +111,9 @@ COARSEST_CELLS = {2: 200, 3: 1500}
 # threads of a launch of the coarsest solve's Chebyshev build, which walk its occupied² entries: a launch over
 # all cells² entries, most of them empty, cost more in exits than the work (benchmarks/RESULTS.md, session 13)
 CHEBYSHEV_THREADS = 65536
+# the grids' cycle kernels launch a thread per listed cell, rounded up to a multiple of this, with room to grow
+# (see Multigrid._fit_launches)
+LAUNCH_GRAIN = 256
 
 
 @wp.struct
@@ -127,6 +133,11 @@ class Level:
     r: wp.array(dtype=wp.float64)
     y: wp.array(dtype=wp.float64)
     u: wp.array(dtype=wp.float64)  # first grid, with cycles > 1: the corrections of the earlier cycles
+    # The cells that hold a row, numbered in order, rebuilt with the matrix (_row_list): ``rank`` is the inclusive
+    # count of such cells up to each cell (rank[cells - 1] of them in all; an occupied cell's number is its rank
+    # - 1) and ``rows`` lists them, -1 past the last.
+    rank: wp.array(dtype=wp.int32)
+    rows: wp.array(dtype=wp.int32)
 
 
 @wp.func
@@ -292,14 +303,18 @@ def _invert_diagonal(level: Level):
     level.inv_diag[cell] = wp.where(d > wp.float64(0.0), wp.float64(1.0) / d, wp.float64(0.0))
 
 
-@wp.kernel
-def _cycle_matrices(fine: Level):
-    """The stencil of K D^-1 (``scaled``) and K P (``coupling``) of a grid that is not the coarsest, from its
-    matrix and inverse diagonal, in the rows of the cells that hold one (the others keep what they held: the
-    cycle's kernels read a row only where diag != 0)."""
-    cell = wp.tid()
-    if fine.diag[cell] == wp.float64(0.0):  # an empty cell: the cycle reads neither of its rows
-        return
+@wp.func
+def _listed_cell(level: Level, b: int) -> int:
+    """The cell at position ``b`` of the grid's list, or -1 past its end (the list walks of the kernels below:
+    position tid(), then a launch's width further on, while there is one)."""
+    cell = int(-1)
+    if b < level.rows.shape[0]:
+        cell = level.rows[b]
+    return cell
+
+
+@wp.func
+def _cycle_matrices_at(fine: Level, cell: int):
     cells = fine.diag.shape[0]
     c = _coords(cell, fine.dims)
     base = _parent_base(c, fine.reach)
@@ -315,6 +330,19 @@ def _cycle_matrices(fine: Level):
             at = _coupling_slot(neighbour / 2 - c / 2 - base, fine.reach) * cells + cell
             fine.coupling[at] = fine.coupling[at] + value
         fine.scaled[k * cells + cell] = scaled
+
+
+@wp.kernel
+def _cycle_matrices(fine: Level, width: int):
+    """The stencil of K D^-1 (``scaled``) and K P (``coupling``) of a grid that is not the coarsest, from its
+    matrix and inverse diagonal, in the rows of the listed cells (the others keep what they held: the cycle's
+    kernels read only the listed cells' rows)."""
+    b = wp.tid()
+    cell = _listed_cell(fine, b)
+    while cell >= 0:
+        _cycle_matrices_at(fine, cell)
+        b += width
+        cell = _listed_cell(fine, b)
 
 
 # ---- the V-cycle ------------------------------------------------------------------------------------------
@@ -367,36 +395,35 @@ def _fine_postsmooth(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp
     residual_dots(ri, zi, lane, sums)
 
 
-@wp.kernel
-def _grid_restrict(fine: Level, coarse: Level, omega: wp.float64):
-    """Pre-smoothing from zero, x = omega D^-1 r, and its residual r - K x summed into the coarse cells. K x is
-    omega (r + (K D^-1 - I) r), so the kernel reads r, not x; it keeps t = K x for the post-smoothing (x itself
-    is not stored: the post-smoothing forms it from the same r)."""
-    cell = wp.tid()
-    if fine.diag[cell] != wp.float64(0.0):
-        r = fine.r[cell]
-        t = omega * (r + _stencil_sum(fine.dims, fine.reach, fine.scaled, cell, fine.r, 1, 0))
-        fine.t[cell] = t
-        wp.atomic_add(coarse.r, _flat(_coords(cell, fine.dims) / 2, coarse.dims), r - t)
+@wp.func
+def _grid_restrict_at(fine: Level, coarse: Level, omega: wp.float64, cell: int):
+    r = fine.r[cell]
+    t = omega * (r + _stencil_sum(fine.dims, fine.reach, fine.scaled, cell, fine.r, 1, 0))
+    fine.t[cell] = t
+    wp.atomic_add(coarse.r, _flat(_coords(cell, fine.dims) / 2, coarse.dims), r - t)
 
 
 @wp.kernel
-def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: wp.float64, clear: int,
-                     clear_coarse: int):
-    """The pre-smoothed x = omega D^-1 r with the coarse correction prolonged by injection, x + c P y_coarse,
-    then y = x + omega D^-1 (r - K x), with
-    K x = t + c (K P) y_coarse: the couplings to the few coarse cells around, instead of the full stencil.
-    With ``clear`` r is cleared for the next cycle's restriction (only this cell reads it), with
-    ``clear_coarse`` (the coarse grid is the coarsest) the coarse r: every coarse cell that holds a residual has
-    a child here."""
-    cell = wp.tid()
+def _grid_restrict(fine: Level, coarse: Level, omega: wp.float64, width: int):
+    """Pre-smoothing from zero, x = omega D^-1 r, and its residual r - K x summed into the coarse cells, in the
+    listed cells (the walk of :func:`_listed_cell`). K x is omega (r + (K D^-1 - I) r), so the kernel reads r,
+    not x; it keeps t = K x for the post-smoothing (x itself is not stored: the post-smoothing forms it from the
+    same r)."""
+    b = wp.tid()
+    cell = _listed_cell(fine, b)
+    while cell >= 0:
+        _grid_restrict_at(fine, coarse, omega, cell)
+        b += width
+        cell = _listed_cell(fine, b)
+
+
+@wp.func
+def _grid_postsmooth_at(fine: Level, coarse: Level, omega: wp.float64, correction: wp.float64, clear: int,
+                        clear_coarse: int, cell: int):
     inv = fine.inv_diag[cell]
     r = fine.r[cell]
     if clear == 1:
         fine.r[cell] = wp.float64(0.0)
-    if inv == wp.float64(0.0):  # an empty cell (air, or beyond the walls)
-        fine.y[cell] = wp.float64(0.0)
-        return
     cells = fine.diag.shape[0]
     c = _coords(cell, fine.dims)
     parent = c / 2
@@ -419,55 +446,86 @@ def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: 
 
 
 @wp.kernel
-def _grid_next_cycle(level: Level, first: int, weight: wp.float64):
+def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: wp.float64, clear: int,
+                     clear_coarse: int, width: int):
+    """The pre-smoothed x = omega D^-1 r with the coarse correction prolonged by injection, x + c P y_coarse,
+    then y = x + omega D^-1 (r - K x), with
+    K x = t + c (K P) y_coarse: the couplings to the few coarse cells around, instead of the full stencil; in
+    the listed cells (an empty cell's y is 0 for the step, :func:`_row_list`). With ``clear`` r is cleared for
+    the next cycle's restriction (only this cell reads it), with ``clear_coarse`` (the coarse grid is the
+    coarsest) the coarse r: every coarse cell that holds a residual has a child here."""
+    b = wp.tid()
+    cell = _listed_cell(fine, b)
+    while cell >= 0:
+        _grid_postsmooth_at(fine, coarse, omega, correction, clear, clear_coarse, cell)
+        b += width
+        cell = _listed_cell(fine, b)
+
+
+@wp.kernel
+def _grid_next_cycle(level: Level, first: int, weight: wp.float64, width: int):
     """Between two cycles on the first grid: u += weight y (u = weight y after the first) and r -= weight K y,
-    the residual left; in the cells that hold a row (only theirs are read: by the prolongation and the next
+    the residual left; in the listed cells (only theirs are read: by the prolongation and the next
     restriction)."""
-    cell = wp.tid()
-    if level.diag[cell] != wp.float64(0.0):
+    b = wp.tid()
+    cell = _listed_cell(level, b)
+    while cell >= 0:
         y = weight * level.y[cell]
         level.u[cell] = wp.where(first == 1, y, level.u[cell] + y)
         level.r[cell] = level.r[cell] - weight * _grid_apply(level, cell, level.y)
+        b += width
+        cell = _listed_cell(level, b)
 
 
-# The coarsest solve works on the cells that hold a row only, numbered in order: ``rank`` is the inclusive count
-# of such cells up to each cell (so rank[cells - 1] of them in all, and an occupied cell's number is its rank - 1)
-# and ``occupied`` lists them, the first rank[cells - 1] entries; both are rebuilt with the matrices. Its matrices
-# are stored [cell * cells + b], a row per cell of the grid (the stencil reads the neighbours' rows) and a column
-# per occupied cell b.
-
-@wp.kernel
-def _row_flags(level: Level, flags: wp.array(dtype=wp.int32)):
-    cell = wp.tid()
-    flags[cell] = wp.where(level.inv_diag[cell] != wp.float64(0.0), 1, 0)
-
+# Every grid's cells that hold a row are listed once per step (Level.rank and Level.rows): the cycle's kernels
+# walk the list, not the grid, whose cells are mostly empty (air, and the tank's corners beyond the walls; at
+# d0 = 0.01 m 81 % of the first grid's 481 140 cells). The coarsest solve's matrices are stored
+# [cell * cells + b], a row per cell of the grid (the stencil reads the neighbours' rows) and a column per listed
+# cell b.
 
 @wp.kernel
-def _row_list(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32)):
-    """The list of occupied cells; y = 0 in the empty ones, which the solve then leaves as they are for the step."""
+def _row_flags(level: Level):
+    """1 in ``rows`` where the cell holds a row, for the scan into ``rank`` (:func:`_row_list` then writes the
+    list over them)."""
     cell = wp.tid()
+    level.rows[cell] = wp.where(level.inv_diag[cell] != wp.float64(0.0), 1, 0)
+
+
+@wp.kernel
+def _row_list(level: Level, counts: wp.array(dtype=wp.int32), index: int):
+    """The list of the cells that hold a row, -1 past its end, and their count into counts[index]. y = 0 and
+    r = 0 in the empty cells, which the cycle then leaves as they are for the step: their couplings are 0, so
+    they add nothing to their neighbours' sums, and no listed cell restricts into them."""
+    cell = wp.tid()
+    cells = level.rank.shape[0]
+    count = level.rank[cells - 1]
     if level.inv_diag[cell] != wp.float64(0.0):
-        occupied[rank[cell] - 1] = cell
+        level.rows[level.rank[cell] - 1] = cell
     else:
         level.y[cell] = wp.float64(0.0)
+        level.r[cell] = wp.float64(0.0)
+    if cell >= count:
+        level.rows[cell] = -1
+    if cell == 0:
+        counts[index] = count
 
 
 @wp.func
-def _solve_entry(entry: int, count: int, occupied: wp.array(dtype=wp.int32)) -> wp.vec3i:
-    """Entry ``entry`` of the count² that the Chebyshev build walks, b fastest: (a, b, the a-th occupied cell)."""
+def _solve_entry(entry: int, count: int, rows: wp.array(dtype=wp.int32)) -> wp.vec3i:
+    """Entry ``entry`` of the count² that the Chebyshev build walks, b fastest: (a, b, the a-th listed cell)."""
     a = entry // count
-    return wp.vec3i(a, entry - a * count, occupied[a])
+    return wp.vec3i(a, entry - a * count, rows[a])
 
 
 @wp.kernel
-def _chebyshev_first(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32),
-                     threads: int, scale: wp.float64, d: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64)):
-    """The first Chebyshev step from zero on the coarsest grid, for the unit residual of every occupied cell at
-    once (column b for the b-th occupied cell): d = x = D^-1 e_b / theta, in the occupied rows. The ``threads``
+def _chebyshev_first(level: Level, threads: int, scale: wp.float64, d: wp.array(dtype=wp.float64),
+                     x: wp.array(dtype=wp.float64)):
+    """The first Chebyshev step from zero on the coarsest grid, for the unit residual of every listed cell at
+    once (column b for the b-th listed cell): d = x = D^-1 e_b / theta, in the listed rows. The ``threads``
     of the launch walk the count² entries (a, b), b fastest, ``threads`` apart."""
-    count = rank[rank.shape[0] - 1]
+    count = level.rank[level.rank.shape[0] - 1]
     for entry in range(wp.tid(), count * count, threads):
-        e = _solve_entry(entry, count, occupied)
+        e = _solve_entry(entry, count, level.rows)
         cell = e[2]
         k = cell * level.diag.shape[0] + e[1]
         value = wp.where(e[0] == e[1], scale * level.inv_diag[cell], wp.float64(0.0))
@@ -476,19 +534,18 @@ def _chebyshev_first(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.
 
 
 @wp.kernel
-def _chebyshev_step(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.array(dtype=wp.int32), threads: int,
-                    d: wp.array(dtype=wp.float64), source: wp.array(dtype=wp.float64),
+def _chebyshev_step(level: Level, threads: int, d: wp.array(dtype=wp.float64), source: wp.array(dtype=wp.float64),
                     target: wp.array(dtype=wp.float64), keep: wp.float64, scale: wp.float64):
     """One further step for every column: d = keep d + scale D^-1 (e_b - K source), target = source + d, over
     the entries as in :func:`_chebyshev_first`.
 
-    Only the occupied rows and the columns of occupied cells are computed: the solve reads no others, and K's
+    Only the listed rows and the columns of listed cells are computed: the solve reads no others, and K's
     couplings to an empty neighbour are 0, so an empty row of ``source``, whatever finite value an earlier step
     left there, adds nothing."""
-    count = rank[rank.shape[0] - 1]
     cells = level.diag.shape[0]
+    count = level.rank[cells - 1]
     for entry in range(wp.tid(), count * count, threads):
-        e = _solve_entry(entry, count, occupied)
+        e = _solve_entry(entry, count, level.rows)
         cell = e[2]
         k = cell * cells + e[1]
         unit = wp.where(e[0] == e[1], wp.float64(1.0), wp.float64(0.0))
@@ -498,22 +555,21 @@ def _chebyshev_step(level: Level, rank: wp.array(dtype=wp.int32), occupied: wp.a
 
 
 @wp.kernel
-def _coarsest_solve(solve: wp.array(dtype=wp.float64), rank: wp.array(dtype=wp.int32),
-                    occupied: wp.array(dtype=wp.int32), level: Level):
+def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level):
     """y = S r on the coarsest grid (S the Chebyshev solve as a matrix, :func:`_chebyshev_step`): one block per
-    occupied cell, its lanes share the row's columns and the block sums them (on the CPU a block is one thread).
+    listed cell, its lanes share the row's columns and the block sums them (on the CPU a block is one thread).
     The empty cells' y was set to 0 with the list (:func:`_row_list`)."""
     a, lane = wp.tid()
     cells = level.diag.shape[0]
-    count = rank[cells - 1]
+    count = level.rank[cells - 1]
     s = wp.float64(0.0)
     if a < count:  # the same for the whole block
-        row = occupied[a] * cells
+        row = level.rows[a] * cells
         for b in range(lane, count, wp.block_dim()):
-            s += solve[row + b] * level.r[occupied[b]]
+            s += solve[row + b] * level.r[level.rows[b]]
     total = wp.tile_sum(wp.tile(s))
     if lane == 0 and a < count:
-        level.y[occupied[a]] = total[0]
+        level.y[level.rows[a]] = total[0]
 
 
 def cycle_weights(cycles: int, low: float, high: float) -> list[float]:
@@ -603,10 +659,15 @@ class Multigrid:
         # the coarsest solve as a matrix S (cells x cells), and the Chebyshev steps' work matrices
         self._solve, self._step, self._iterate = (wp.zeros(cells * cells, dtype=wp.float64, device=self.device)
                                                   for _ in range(3))
-        # its occupied cells: a flag per cell, their inclusive count and their list (see _row_list)
-        self._flags, self._rank, self._occupied = (wp.zeros(cells, dtype=wp.int32, device=self.device)
-                                                   for _ in range(3))
         self._lanes = 32 if self.device.is_cuda else 1  # threads per row of the coarsest solve
+        # each grid's count of listed cells (_row_list), and the counts as the host last saw them: copied after
+        # the build into pinned memory without a wait, read at the next build (see _fit_launches)
+        self._counts = wp.zeros(len(self.levels), dtype=wp.int32, device=self.device)
+        self._counts_seen = wp.array([self.cells(level) for level in self.levels], dtype=wp.int32, device="cpu",
+                                     pinned=self.device.is_cuda)
+        #: the launch width of each grid's cycle kernels (threads that walk its list; the PPE keys its captured solve
+        #: by them); the coarsest grid's stays its cell count (its solve has launches of its own)
+        self.widths = [self.cells(level) for level in self.levels]
 
     def _level(self, dims, reaches, coarsest: bool) -> Level:
         cells = math.prod(dims)
@@ -620,6 +681,7 @@ class Multigrid:
         level.scaled, level.coupling = new(below * stencil), new(below * math.prod(r + 1 for r in reaches))
         level.t = new(below)
         level.r, level.y, level.u = (new(cells) for _ in range(3))
+        level.rank, level.rows = (wp.zeros(cells, dtype=wp.int32, device=self.device) for _ in range(2))
         self.stencils.append(stencil)
         return level
 
@@ -641,28 +703,48 @@ class Multigrid:
             wp.launch(_coarsen_grid, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         for level in self.levels:
             wp.launch(_invert_diagonal, dim=self.cells(level), inputs=[level], device=dev)
-        for fine in self.levels[:-1]:
-            wp.launch(_cycle_matrices, dim=self.cells(fine), inputs=[fine], device=dev)
+        self._fit_launches()
+        self._list_rows()
+        for fine, width in zip(self.levels[:-1], self.widths):
+            wp.launch(_cycle_matrices, dim=width, inputs=[fine, width], device=dev)
         self._build_coarsest_solve()
+
+    def _fit_launches(self) -> None:
+        """Each grid's launch width from its count of listed cells at the last build: a quarter more than the
+        count, rounded up to :data:`LAUNCH_GRAIN`, refitted only when the count outgrows it or falls under half
+        of it, so that the captured solve is rarely made anew. The counts come a build late and without a wait
+        (the solve in between has waited for their copy); the width only sets how many cells each thread walks,
+        so a count that grew since is still walked whole."""
+        seen = self._counts_seen.numpy()
+        for index, level in enumerate(self.levels[:-1]):
+            count, width = int(seen[index]), self.widths[index]
+            if count > width or 2 * count < width:
+                self.widths[index] = min(self.cells(level), LAUNCH_GRAIN * max(1, math.ceil(1.25 * count / LAUNCH_GRAIN)))
+
+    def _list_rows(self) -> None:
+        """Every grid's list of the cells that hold a row (:func:`_row_list`), and the counts' copy for the host."""
+        dev = self.device
+        for index, level in enumerate(self.levels):
+            cells = self.cells(level)
+            wp.launch(_row_flags, dim=cells, inputs=[level], device=dev)
+            wp.utils.array_scan(level.rows, level.rank, inclusive=True)
+            wp.launch(_row_list, dim=cells, inputs=[level, self._counts, index], device=dev)
+        wp.copy(self._counts_seen, self._counts)
 
     def _build_coarsest_solve(self) -> None:
         """S, the map r -> y of ``coarsest_sweeps`` Chebyshev steps from zero on the coarsest grid
-        (:func:`chebyshev_coefficients`): the steps run on the unit residuals of all its occupied cells at once,
-        so that each grid cycle then solves the coarsest grid in one launch instead of one per step. The list of
-        occupied cells comes first (:func:`_row_list`); only their rows and columns are computed and read."""
+        (:func:`chebyshev_coefficients`): the steps run on the unit residuals of all its listed cells at once,
+        so that each grid cycle then solves the coarsest grid in one launch instead of one per step. Only the
+        listed cells' rows and columns are computed and read."""
         dev, last = self.device, self.levels[-1]
         cells = self.cells(last)
-        rows = [last, self._rank, self._occupied]
-        wp.launch(_row_flags, dim=cells, inputs=[last, self._flags], device=dev)
-        wp.utils.array_scan(self._flags, self._rank, inclusive=True)
-        wp.launch(_row_list, dim=cells, inputs=rows, device=dev)
         threads = min(cells * cells, CHEBYSHEV_THREADS)
         source, target = self._iterate, self._solve
-        wp.launch(_chebyshev_first, dim=threads, inputs=[*rows, threads, wp.float64(self._chebyshev[0][1]), self._step,
-                                                       source], device=dev)
+        wp.launch(_chebyshev_first, dim=threads, inputs=[last, threads, wp.float64(self._chebyshev[0][1]), self._step,
+                                                        source], device=dev)
         for keep, scale in self._chebyshev[1:]:  # an odd count of steps: the last lands in S
             wp.launch(_chebyshev_step, dim=threads,
-                      inputs=[*rows, threads, self._step, source, target, wp.float64(keep), wp.float64(scale)],
+                      inputs=[last, threads, self._step, source, target, wp.float64(keep), wp.float64(scale)],
                       device=dev)
             source, target = target, source
 
@@ -683,8 +765,9 @@ class Multigrid:
                device=dev)
         for cycle in range(self.cycles):
             if cycle > 0:
-                launch(_grid_next_cycle, dim=self.cells(levels[0]),
-                       inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1])], device=dev)
+                width = self.widths[0]
+                launch(_grid_next_cycle, dim=width,
+                       inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1]), width], device=dev)
             self._grid_cycle(cycle == self.cycles - 1, launch)
         launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
                                              z, omega, self.correction, int(len(levels) == 1), w], device=dev)
@@ -694,15 +777,15 @@ class Multigrid:
         """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the
         next cycle unless this is the last one."""
         dev, omega, levels = self.device, self.omega, self.levels
-        for fine, coarse in zip(levels, levels[1:]):
-            launch(_grid_restrict, dim=self.cells(fine), inputs=[fine, coarse, omega], device=dev)
+        for fine, coarse, width in zip(levels, levels[1:], self.widths):
+            launch(_grid_restrict, dim=width, inputs=[fine, coarse, omega, width], device=dev)
         last = levels[-1]
-        launch(_coarsest_solve, dim=[self.cells(last), self._lanes],
-               inputs=[self._solve, self._rank, self._occupied, last], block_dim=self._lanes, device=dev)
-        for fine, coarse in zip(reversed(levels[:-1]), reversed(levels[1:])):
+        launch(_coarsest_solve, dim=[self.cells(last), self._lanes], inputs=[self._solve, last], block_dim=self._lanes,
+               device=dev)
+        for fine, coarse, width in reversed(list(zip(levels, levels[1:], self.widths))):
             clear = last_cycle or fine is not levels[0]
-            launch(_grid_postsmooth, dim=self.cells(fine),
-                   inputs=[fine, coarse, omega, self.correction, int(clear), int(coarse is last)], device=dev)
+            launch(_grid_postsmooth, dim=width,
+                   inputs=[fine, coarse, omega, self.correction, int(clear), int(coarse is last), width], device=dev)
 
     def describe(self) -> str:
         return " > ".join(f"{self.cells(level)} cells x {stencil}" for level, stencil in zip(self.levels, self.stencils))
