@@ -15,7 +15,8 @@ written five ways, each timed per launch inside a captured CUDA graph of 50 laun
 - the same with the coefficients stored by list position, ``[s * active + b]``.
 
 The two list columns test whether a launch over a mostly empty grid costs by the cells it launches (waves of
-blocks, each waiting on its loads) or by the cells that hold a row.
+blocks, each waiting on its loads) or by the cells that hold a row; the last line times the library's product
+on the first grid by block size, which sets how many blocks share an SM.
 
 and the coarsest grid's solve as a dense matrix (one thread, or one 32-lane block, per row). Apart from the
 library's, the kernels are the alternatives measured; each result is checked against the first.
@@ -241,6 +242,13 @@ def main():
     b = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[n, 32], inputs=[z, r, y], block_dim=32, device=device))
     e = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[1, 32], inputs=[z, r, y], block_dim=32, device=device))
     print(f"dense {n} x {n} apply: thread per row {a:.2f} us, warp per row {b:.2f} us; empty-ish launch {e:.2f} us")
+    diag, off, v, y, active = make_level(grids[0], 0.4, device, aos=False)
+    level = Level()
+    level.dims, level.reach, level.diag, level.off = wp.vec3i(*grids[0]), reach, diag, off
+    sizes = {size: timed_graph(device, lambda: wp.launch(k_library, dim=diag.shape[0], inputs=[level, v, y],
+                                                          block_dim=size, device=device)) for size in (64, 128, 256, 512)}
+    print(f"the library's product on the {diag.shape[0]}-cell grid by threads per block: "
+          + ", ".join(f"{size}: {us:.2f} us" for size, us in sizes.items()))
 
 
 if __name__ == "__main__":
