@@ -33,8 +33,9 @@ post-smoothing forms the prolonged x's as that plus c (K P) y_coarse, from
 a cell's (R + 1)^d couplings to the coarse cells around it (8 in 3D against the 27 of K's stencil); both are
 rebuilt with the matrices, once per step. Every grid's cells that hold a row are listed once per step, and the
 cycle's kernels walk those lists with launches fitted to their length, not the grids: at d0 = 0.01 m 81 % of
-the first grid's cells are empty, and a launch over all of them took as long as its blocks' turns on the SMs,
-each waiting on its loads, not as its bytes (benchmarks/RESULTS.md).
+the first grid's cells are empty, and a launch over all of them took about twice what its bytes would
+(17.3 us captured on the H100, against about 6 us for grids one round of blocks can cover); the lists are
+meant to remove the rounds of empty blocks, not yet measured on a GPU (benchmarks/RESULTS.md, session 14).
 
 M is symmetric and positive definite, so CG applies:
 
