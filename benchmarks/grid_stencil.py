@@ -166,6 +166,13 @@ def make_level(dims, fraction, device, aos):
     return f(diag), f(arr), f(rng.standard_normal(cells)), f(np.zeros(cells)), int(active.sum())
 
 
+def library_level(dims, reach, diag, off) -> Level:
+    """A wisph.multigrid.Level with just what the library's product reads."""
+    level = Level()
+    level.dims, level.reach, level.diag, level.off = dims, reach, diag, off
+    return level
+
+
 def timed_graph(device, launch, repeat=50):
     """Microseconds per launch in a captured graph of ``repeat``; on the CPU (no graphs) the launch only runs."""
     launch()
@@ -212,15 +219,12 @@ def main():
                 strides = [27, 1] if variant == "cell-major" else [1, cells]
                 kernel, inputs = k_loop_branch, [dims, reach, diag, off, *strides, v, y]
             elif variant == "library":
-                level = Level()
-                level.dims, level.reach, level.diag, level.off = dims, reach, diag, off
-                kernel, inputs = k_library, [level, v, y]
+                kernel, inputs = k_library, [library_level(dims, reach, diag, off), v, y]
             elif variant == "warp per cell":
                 dim, block_dim, kernel = [cells, 32], 32, k_warp_per_cell
             elif variant.startswith("listed"):
                 listed = np.flatnonzero(diag.numpy() != 0.0)
-                level = Level()
-                level.dims, level.reach, level.diag, level.off = dims, reach, diag, off
+                level = library_level(dims, reach, diag, off)
                 if variant == "listed, compact":
                     level.off = wp.array(off.numpy().reshape(27, cells)[:, listed].ravel(), dtype=wp.float64,
                                          device=device)
@@ -243,8 +247,7 @@ def main():
     e = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[1, 32], inputs=[z, r, y], block_dim=32, device=device))
     print(f"dense {n} x {n} apply: thread per row {a:.2f} us, warp per row {b:.2f} us; empty-ish launch {e:.2f} us")
     diag, off, v, y, active = make_level(grids[0], 0.4, device, aos=False)
-    level = Level()
-    level.dims, level.reach, level.diag, level.off = wp.vec3i(*grids[0]), reach, diag, off
+    level = library_level(wp.vec3i(*grids[0]), reach, diag, off)
     sizes = {size: timed_graph(device, lambda: wp.launch(k_library, dim=diag.shape[0], inputs=[level, v, y],
                                                           block_dim=size, device=device)) for size in (64, 128, 256, 512)}
     print(f"the library's product on the {diag.shape[0]}-cell grid by threads per block: "
