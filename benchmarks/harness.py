@@ -63,8 +63,9 @@ def copy_bandwidth(device, megabytes: int = 1024) -> float:
 
 
 def grid_occupancy(multigrid) -> list[tuple[int, int]]:
-    """(cells, cells with a row) of each grid of the multigrid hierarchy, finest first."""
-    return [(multigrid.cells(level), int(np.count_nonzero(level.diag.numpy()))) for level in multigrid.levels]
+    """(cells, cells with a row) of each grid of the multigrid hierarchy, finest first: the count of the list its
+    kernels walk (wisph.multigrid, Level.rank)."""
+    return [(multigrid.cells(level), int(level.rank.numpy()[-1])) for level in multigrid.levels]
 
 
 def iteration_bytes(simulation: Simulation) -> int:
