@@ -246,7 +246,7 @@ def main():
     b = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[n, 32], inputs=[z, r, y], block_dim=32, device=device))
     e = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[1, 32], inputs=[z, r, y], block_dim=32, device=device))
     print(f"dense {n} x {n} apply: thread per row {a:.2f} us, warp per row {b:.2f} us; empty-ish launch {e:.2f} us")
-    diag, off, v, y, active = make_level(grids[0], 0.4, device, aos=False)
+    diag, off, v, y, _ = make_level(grids[0], 0.4, device, aos=False)
     level = library_level(wp.vec3i(*grids[0]), reach, diag, off)
     sizes = {size: timed_graph(device, lambda: wp.launch(k_library, dim=diag.shape[0], inputs=[level, v, y],
                                                           block_dim=size, device=device)) for size in (64, 128, 256, 512)}
