@@ -34,8 +34,9 @@ a cell's (R + 1)^d couplings to the coarse cells around it (8 in 3D against the 
 rebuilt with the matrices, once per step. Every grid's cells that hold a row are listed once per step, and the
 cycle's kernels walk those lists with launches fitted to their length, not the grids: at d0 = 0.01 m 81 % of
 the first grid's cells are empty, and a launch over all of them took about twice what its bytes would
-(17.3 us captured on the H100, against about 6 us for grids one round of blocks can cover); the lists are
-meant to remove the rounds of empty blocks, not yet measured on a GPU (benchmarks/RESULTS.md, session 14).
+(17.3 us captured on the H100, against about 6 us for grids one round of blocks can cover). On the H200 the
+lists halve the first grid's post-smoothing (24.3 to 12.3 us) and take 0.7 ms (7 %) off a step of
+kleefsman_3d_fine in the impact phase (benchmarks/RESULTS.md, session 17).
 
 M is symmetric and positive definite, so CG applies:
 
