@@ -81,8 +81,9 @@ def iteration_bytes(simulation: Simulation) -> int:
     kernels walk the grid's list; empty cells are not touched): the restriction's list entry (4), stencil of
     K D^-1, r, t and the coarse r (24), the post-smoothing's list entry (4), couplings K P, inverse diagonal, r
     read and cleared, t, the coarse y and y (48); between two cycles the first grid's list entry, diagonal,
-    stencil, y, u and r (52 bytes with its stencil's 8 each); and on the coarsest its solve matrix (8 bytes per
-    pair of cells that hold a row).
+    stencil, y, u and r (52 bytes with its stencil's 8 each); and on the cycle's last grid (the coarsest, or the
+    grid above it where the cycle folds it, wisph.multigrid.FOLD_ROWS) its solve matrix (8 bytes per pair of
+    cells that hold a row).
     """
     nl = simulation.step.ppe.pairs or simulation.step.neighbours.pairs
     pairs = int(nl.count.numpy().sum())
@@ -92,12 +93,13 @@ def iteration_bytes(simulation: Simulation) -> int:
     if multigrid is not None:
         total += 2 * 6 * pairs + 96 * n
         occupancy = grid_occupancy(multigrid)
-        for level, stencil, (_, rows) in zip(multigrid.levels[:-1], multigrid.stencils, occupancy):
+        grids = multigrid.levels[:-2] if multigrid.folded else multigrid.levels[:-1]  # restricted and smoothed
+        for level, stencil, (_, rows) in zip(grids, multigrid.stencils, occupancy):
             coupling = math.prod(level.reach[axis] + 1 for axis in range(3))
             total += multigrid.cycles * rows * (8 * (stencil + coupling) + 80)
         if len(multigrid.levels) > 1:
             total += (multigrid.cycles - 1) * occupancy[0][1] * (8 * multigrid.stencils[0] + 52)
-        total += multigrid.cycles * 8 * occupancy[-1][1] ** 2
+        total += multigrid.cycles * 8 * occupancy[len(grids)][1] ** 2
     return total
 
 

@@ -38,6 +38,14 @@ the first grid's cells are empty, and a launch over all of them took about twice
 lists halve the first grid's post-smoothing (24.3 to 12.3 us) and take 0.7 ms (7 %) off a step of
 kleefsman_3d_fine in the impact phase (benchmarks/RESULTS.md, session 17).
 
+The fold: where the grid above the coarsest holds few rows (at most :data:`FOLD_ROWS` listed cells) and is not
+the first grid, its part of a cycle, restriction, coarsest solve and post-smoothing, is one linear map of its
+residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with B = (I - omega D^-1 K) P and S the coarsest
+solve. W is built once per step over its listed cells (:func:`_fold_transfer`, :func:`_fold_solve`) and each
+cycle applies it in one launch instead of three. It is the same M to rounding. The three launches are bound by
+latency: at d0 = 0.01 m they take 35 us eager on the H200 for 2 142 listed cells, against 37 MB of W to read
+(benchmarks/RESULTS.md, session 17).
+
 M is symmetric and positive definite, so CG applies:
 
 - Each piece is a fixed linear map and each cycle is symmetric, so M is symmetric.
@@ -116,6 +124,9 @@ CHEBYSHEV_THREADS = 65536
 # the grids' cycle kernels launch a thread per listed cell, rounded up to a multiple of this, with room to grow
 # (see Multigrid._fit_launches)
 LAUNCH_GRAIN = 256
+# the most listed cells of the grid above the coarsest for which a cycle applies its part as one dense matrix
+# (the fold, _fold_solve): the matrix is read whole once per cycle, count^2 * 8 bytes (72 MB at this bound)
+FOLD_ROWS = 3000
 
 
 @wp.struct
@@ -557,21 +568,99 @@ def _chebyshev_step(level: Level, threads: int, d: wp.array(dtype=wp.float64), s
 
 
 @wp.kernel
-def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level):
-    """y = S r on the coarsest grid (S the Chebyshev solve as a matrix, :func:`_chebyshev_step`): one block per
-    listed cell, its lanes share the row's columns and the block sums them (on the CPU a block is one thread).
-    The empty cells' y was set to 0 with the list (:func:`_row_list`)."""
+def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level, stride: int, by_cell: int):
+    """y = S r on the last grid of the cycle, S a matrix over its listed cells: the coarsest grid's Chebyshev
+    solve (:func:`_chebyshev_step`; ``by_cell``: row of cell i at i * stride, stride its cell count) or the
+    folded solve (:func:`_fold_solve`; row of the a-th listed cell at a * stride); column b for the b-th listed
+    cell. One block per listed cell, its lanes share the row's columns and the block sums them (on the CPU a
+    block is one thread). The empty cells' y was set to 0 with the list (:func:`_row_list`). Listed cells past
+    ``stride`` (a count grown past the folded solve's fit since the last build) get y = 0 and no column: a
+    coarse correction that leaves them out, still positive semi-definite."""
     a, lane = wp.tid()
     cells = level.diag.shape[0]
     count = level.rank[cells - 1]
+    solved = wp.min(count, stride)
     s = wp.float64(0.0)
-    if a < count:  # the same for the whole block
-        row = level.rows[a] * cells
-        for b in range(lane, count, wp.block_dim()):
+    if a < solved:  # the same for the whole block
+        row = wp.where(by_cell == 1, level.rows[a], a) * stride
+        for b in range(lane, solved, wp.block_dim()):
             s += solve[row + b] * level.r[level.rows[b]]
     total = wp.tile_sum(wp.tile(s))
-    if lane == 0 and a < count:
+    if lane == 0 and a < solved:
         level.y[level.rows[a]] = total[0]
+        for past in range(a + stride, count, stride):
+            level.y[level.rows[past]] = wp.float64(0.0)
+
+
+# The fold: with a few listed cells on the grid above the coarsest (at most FOLD_ROWS), that grid's part of a
+# cycle (its restriction, the coarsest solve, its post-smoothing: three launches, each bound by latency) is one
+# linear map of its residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with B = (I - omega D^-1 K) P, and
+# is applied as one dense matrix over its listed cells, built once per step from S.
+
+@wp.func
+def _coarse_of_slot(fine: Level, coarse: Level, c: wp.vec3i, slot: int) -> int:
+    """The coarse cell of fine cell c's coupling ``slot`` (:func:`_coupling_slot`), clamped into the coarse grid
+    as :func:`_grid_postsmooth_at` reads it (a slot past the edge has coupling 0)."""
+    side = wp.vec3i(fine.reach[1] + 1, fine.reach[2] + 1, 1)
+    b = wp.vec3i(slot // (side[0] * side[1]), (slot // side[1]) % side[0], slot % side[1])
+    return _flat(wp.min(c / 2 + _parent_base(c, fine.reach) + b, coarse.dims - wp.vec3i(1, 1, 1)), coarse.dims)
+
+
+@wp.func
+def _smoothed_prolongation(fine: Level, cell: int, c: wp.vec3i, slot: int, omega: wp.float64) -> wp.float64:
+    """B = (I - omega D^-1 K) P between fine cell ``cell`` (at c) and the coarse cell of its coupling ``slot``."""
+    own = wp.where(slot == _coupling_slot(-_parent_base(c, fine.reach), fine.reach), wp.float64(1.0),
+                   wp.float64(0.0))
+    return own - omega * fine.inv_diag[cell] * fine.coupling[slot * fine.diag.shape[0] + cell]
+
+
+@wp.kernel
+def _fold_transfer(solve: wp.array(dtype=wp.float64), fine: Level, coarse: Level, omega: wp.float64, stride: int,
+                   transfer: wp.array(dtype=wp.float64)):
+    """T = S B^T: T[a * stride + b] = sum over the coarse cells q of the b-th listed fine cell j of S[q_a, q] B[j, q],
+    q_a the a-th listed coarse cell (S the coarsest solve, rows by cell, columns by list number)."""
+    a, b = wp.tid()
+    coarse_cells = coarse.diag.shape[0]
+    if a < coarse.rank[coarse_cells - 1] and b < wp.min(fine.rank[fine.diag.shape[0] - 1], stride):
+        j = fine.rows[b]
+        c = _coords(j, fine.dims)
+        row = coarse.rows[a] * coarse_cells
+        s = wp.float64(0.0)
+        for slot in range(_coupling_size(fine.reach)):
+            q = _coarse_of_slot(fine, coarse, c, slot)
+            weight = _smoothed_prolongation(fine, j, c, slot, omega)
+            if weight != wp.float64(0.0) and coarse.inv_diag[q] != wp.float64(0.0):
+                s += solve[row + coarse.rank[q] - 1] * weight
+        transfer[a * stride + b] = s
+
+
+@wp.kernel
+def _fold_solve(transfer: wp.array(dtype=wp.float64), fine: Level, coarse: Level, omega: wp.float64,
+                correction: wp.float64, stride: int, fold: wp.array(dtype=wp.float64)):
+    """W = omega D^-1 (2 I - omega K D^-1) + c B T over the listed cells of the folded grid, the a-th's row at
+    a * stride (T from :func:`_fold_transfer`): the map of its residual to its y that a cycle's restriction,
+    coarsest solve and post-smoothing make (:func:`_grid_restrict`, :func:`_grid_postsmooth`)."""
+    a, b = wp.tid()
+    cells = fine.diag.shape[0]
+    solved = wp.min(fine.rank[cells - 1], stride)
+    if a < solved and b < solved:
+        i = fine.rows[a]
+        j = fine.rows[b]
+        c = _coords(i, fine.dims)
+        d = _coords(j, fine.dims) - c
+        inv = fine.inv_diag[i]
+        local = wp.float64(0.0)
+        if i == j:
+            local = (wp.float64(2.0) - omega) * omega * inv
+        elif wp.abs(d[0]) <= fine.reach[0] and wp.abs(d[1]) <= fine.reach[1] and wp.abs(d[2]) <= fine.reach[2]:
+            local = -omega * omega * inv * fine.off[_stencil_index(d, fine.reach) * cells + i] * fine.inv_diag[j]
+        s = wp.float64(0.0)
+        for slot in range(_coupling_size(fine.reach)):
+            q = _coarse_of_slot(fine, coarse, c, slot)
+            weight = _smoothed_prolongation(fine, i, c, slot, omega)
+            if weight != wp.float64(0.0) and coarse.inv_diag[q] != wp.float64(0.0):
+                s += weight * transfer[(coarse.rank[q] - 1) * stride + b]
+        fold[a * stride + b] = local + correction * s
 
 
 def cycle_weights(cycles: int, low: float, high: float) -> list[float]:
@@ -613,13 +702,14 @@ class Multigrid:
     ``lo``/``hi`` bound the particles (those outside are clamped into the edge cells), ``aggregate`` is the
     level-1 cell size in units of d0, ``omega`` the Jacobi damping (< 1), ``correction`` the scale of the
     coarse correction (0 < c < 2), ``cycles`` the number of grid V-cycles that solve for the first grid's
-    correction and [``cycle_low``, ``cycle_high``] the spectrum their weights are made for; see the module
-    docstring.
+    correction and [``cycle_low``, ``cycle_high``] the spectrum their weights are made for; ``fold`` lets a
+    cycle apply the grid above the coarsest as one matrix (:data:`FOLD_ROWS`); see the module docstring.
     """
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
                  omega: float = 0.9, coarsest: int | None = None, coarsest_sweeps: int = 16, correction: float = 1.5,
-                 cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.25, cycle_high: float = 2.0):
+                 cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.25, cycle_high: float = 2.0,
+                 fold: bool = True):
         self.device = wp.get_device(device)
         coarsest = COARSEST_CELLS[dimension] if coarsest is None else coarsest
         self.omega = wp.float64(omega)
@@ -667,9 +757,15 @@ class Multigrid:
         self._counts = wp.zeros(len(self.levels), dtype=wp.int32, device=self.device)
         self._counts_seen = wp.array([self.cells(level) for level in self.levels], dtype=wp.int32, device="cpu",
                                      pinned=self.device.is_cuda)
-        #: the launch width of each grid's cycle kernels (threads that walk its list; the PPE keys its captured solve
-        #: by them); the coarsest grid's stays its cell count (its solve has launches of its own)
+        #: the launch width of each grid's cycle kernels (threads that walk its list); the coarsest grid's stays its
+        #: cell count (its solve has launches of its own)
         self.widths = [self.cells(level) for level in self.levels]
+        # the fold (_fold_solve) of the grid above the coarsest, unless that is the first grid: whether the cycle
+        # uses it (set with the widths), W and T = S B^T (rows as many as the grid's width: its listed cells)
+        self._foldable = len(self.levels) > 2 and fold
+        self.folded = False
+        self._fold, self._transfer = (wp.zeros(0, dtype=wp.float64, device=self.device) for _ in range(2))
+        self._fitted = False
 
     def _level(self, dims, reaches, coarsest: bool) -> Level:
         cells = math.prod(dims)
@@ -705,11 +801,19 @@ class Multigrid:
             wp.launch(_coarsen_grid, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         for level in self.levels:
             wp.launch(_invert_diagonal, dim=self.cells(level), inputs=[level], device=dev)
-        self._fit_launches()
-        self._list_rows()
+        if self._fitted:
+            self._fit_launches()  # to the last build's counts
+            self._list_rows()
+        else:  # the first build waits for its own counts, having no earlier ones
+            self._list_rows()
+            wp.synchronize_device(dev)
+            self._fit_launches()
+            self._fitted = True
         for fine, width in zip(self.levels[:-1], self.widths):
             wp.launch(_cycle_matrices, dim=width, inputs=[fine, width], device=dev)
         self._build_coarsest_solve()
+        if self.folded:
+            self._build_fold()
 
     def _fit_launches(self) -> None:
         """Each grid's launch width from its count of listed cells at the last build: a quarter more than the
@@ -722,6 +826,17 @@ class Multigrid:
             count, width = int(seen[index]), self.widths[index]
             if count > width or 2 * count < width:
                 self.widths[index] = min(self.cells(level), LAUNCH_GRAIN * max(1, math.ceil(1.25 * count / LAUNCH_GRAIN)))
+        if self._foldable:
+            self.folded = int(seen[-2]) <= FOLD_ROWS
+            width = self.widths[-2]
+            if self.folded and self._fold.shape[0] != width * width:
+                self._fold = wp.zeros(width * width, dtype=wp.float64, device=self.device)
+                self._transfer = wp.zeros(self.cells(self.levels[-1]) * width, dtype=wp.float64, device=self.device)
+
+    def launch_layout(self) -> tuple:
+        """What the cycle's launches depend on besides the arrays of the levels: the widths and the fold (the PPE
+        keys its captured solve by it)."""
+        return tuple(self.widths), self.folded
 
     def _list_rows(self) -> None:
         """Every grid's list of the cells that hold a row (:func:`_row_list`), and the counts' copy for the host."""
@@ -749,6 +864,15 @@ class Multigrid:
                       inputs=[last, threads, self._step, source, target, wp.float64(keep), wp.float64(scale)],
                       device=dev)
             source, target = target, source
+
+    def _build_fold(self) -> None:
+        """W, the folded grid's part of a cycle as one matrix (:func:`_fold_solve`), from the coarsest solve S."""
+        fine, coarse, width = self.levels[-2], self.levels[-1], self.widths[-2]
+        wp.launch(_fold_transfer, dim=[self.cells(coarse), width],
+                  inputs=[self._solve, fine, coarse, self.omega, width, self._transfer], device=self.device)
+        wp.launch(_fold_solve, dim=[width, width],
+                  inputs=[self._transfer, fine, coarse, self.omega, self.correction, width, self._fold],
+                  device=self.device)
 
     def apply(self, pairs: Pairs, smoother: tuple, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array,
               done: wp.array, sums: wp.array, launch=wp.launch) -> None:
@@ -778,12 +902,16 @@ class Multigrid:
     def _grid_cycle(self, last_cycle: bool, launch) -> None:
         """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the
         next cycle unless this is the last one."""
-        dev, omega, levels = self.device, self.omega, self.levels
+        dev, omega = self.device, self.omega
+        if self.folded:  # the cycle ends on the folded grid, solved by W
+            levels, solve, stride = self.levels[:-1], self._fold, self.widths[-2]
+        else:
+            levels, solve, stride = self.levels, self._solve, self.cells(self.levels[-1])
         for fine, coarse, width in zip(levels, levels[1:], self.widths):
             launch(_grid_restrict, dim=width, inputs=[fine, coarse, omega, width], device=dev)
         last = levels[-1]
-        launch(_coarsest_solve, dim=[self.cells(last), self._lanes], inputs=[self._solve, last], block_dim=self._lanes,
-               device=dev)
+        launch(_coarsest_solve, dim=[stride, self._lanes], inputs=[solve, last, stride, int(not self.folded)],
+               block_dim=self._lanes, device=dev)
         for fine, coarse, width in reversed(list(zip(levels, levels[1:], self.widths))):
             clear = last_cycle or fine is not levels[0]
             launch(_grid_postsmooth, dim=width,
