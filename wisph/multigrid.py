@@ -44,7 +44,7 @@ residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with B = (I - omega D^
 solve. W is built once per step over its listed cells (:func:`_fold_transfer`, :func:`_fold_solve`) and each
 cycle applies it in one launch instead of three. It is the same M to rounding. The three launches are bound by
 latency: at d0 = 0.01 m they take 35 us eager on the H200 for 2 142 listed cells, against 37 MB of W to read
-(benchmarks/RESULTS.md, session 17).
+(benchmarks/RESULTS.md, session 17). The fold itself is not yet measured on a GPU.
 
 M is symmetric and positive definite, so CG applies:
 
