@@ -105,6 +105,7 @@ def test_grid_cycle_walks_its_lists_whole_at_any_launch_width():
     # then its solve matrix's stride, kept) and not. Tolerance 1e-12 relative: the same sums, added into the
     # coarse cells in another order.
     run = Simulation(load_scene("kleefsman_3d", {"particles.spacing": 0.04}), device="cpu")  # two grids and the coarsest
+    run.step.ppe.multigrid._foldable = True  # on a GPU by default
     run.advance()
     run.advance()
     ppe, n = run.step.ppe, run.particles.n
@@ -288,6 +289,8 @@ def test_folded_cycle_part_is_the_matrix_of_the_grid_above_the_coarsest():
     # same float64 sums in another order). A count grown past the stride since the last fit must leave the
     # cells past it without a correction (y = 0) and the others with the rows of W that the stride holds.
     run = Simulation(load_scene("kleefsman_3d", {"particles.spacing": 0.04}), device="cpu")  # two grids and the coarsest
+    assert not run.step.ppe.multigrid._foldable  # on a GPU only by default
+    run.step.ppe.multigrid._foldable = True
     run.advance()
     ppe, n = run.step.ppe, run.particles.n
     multigrid = ppe.multigrid

@@ -42,7 +42,8 @@ The fold: where the grid above the coarsest holds few rows (at most :data:`FOLD_
 the first grid, its part of a cycle, restriction, coarsest solve and post-smoothing, is one linear map of its
 residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with B = (I - omega D^-1 K) P and S the coarsest
 solve. W is built once per step over its listed cells (:func:`_fold_transfer`, :func:`_fold_solve`) and each
-cycle applies it in one launch instead of three. It is the same M to rounding. The three launches are bound by
+cycle applies it in one launch instead of three. It is the same M to rounding. On a GPU only: on the CPU, where
+a launch costs no latency, the build made a step of kleefsman_3d at d0 = 0.025 m take 805 ms instead of 503. The three launches are bound by
 latency: at d0 = 0.01 m they take 35 us eager on the H200 for 2 142 listed cells, against 37 MB of W to read
 (benchmarks/RESULTS.md, session 17). The fold itself is not yet measured on a GPU.
 
@@ -703,13 +704,15 @@ class Multigrid:
     level-1 cell size in units of d0, ``omega`` the Jacobi damping (< 1), ``correction`` the scale of the
     coarse correction (0 < c < 2), ``cycles`` the number of grid V-cycles that solve for the first grid's
     correction and [``cycle_low``, ``cycle_high``] the spectrum their weights are made for; ``fold`` lets a
-    cycle apply the grid above the coarsest as one matrix (:data:`FOLD_ROWS`); see the module docstring.
+    cycle apply the grid above the coarsest as one matrix (:data:`FOLD_ROWS`; by default on a GPU only, where
+    the launches it saves are bound by latency: on the CPU its build costs more than it saves); see the module
+    docstring.
     """
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
                  omega: float = 0.9, coarsest: int | None = None, coarsest_sweeps: int = 16, correction: float = 1.5,
                  cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.25, cycle_high: float = 2.0,
-                 fold: bool = True):
+                 fold: bool | None = None):
         self.device = wp.get_device(device)
         coarsest = COARSEST_CELLS[dimension] if coarsest is None else coarsest
         self.omega = wp.float64(omega)
@@ -762,7 +765,7 @@ class Multigrid:
         self.widths = [self.cells(level) for level in self.levels]
         # the fold (_fold_solve) of the grid above the coarsest, unless that is the first grid: whether the cycle
         # uses it (set with the widths), W and T = S B^T (rows as many as the grid's width: its listed cells)
-        self._foldable = len(self.levels) > 2 and fold
+        self._foldable = len(self.levels) > 2 and (self.device.is_cuda if fold is None else fold)
         self.folded = False
         self._fold, self._transfer = (wp.zeros(0, dtype=wp.float64, device=self.device) for _ in range(2))
         self._fitted = False
