@@ -42,10 +42,11 @@ The fold: where the grid above the coarsest holds few rows (at most :data:`FOLD_
 the first grid, its part of a cycle, restriction, coarsest solve and post-smoothing, is one linear map of its
 residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with B = (I - omega D^-1 K) P and S the coarsest
 solve. W is built once per step over its listed cells (:func:`_fold_transfer`, :func:`_fold_solve`) and each
-cycle applies it in one launch instead of three. It is the same M to rounding. On a GPU only: on the CPU, where
-a launch costs no latency, the build made a step of kleefsman_3d at d0 = 0.025 m take 805 ms instead of 503. The three launches are bound by
+cycle applies it in one launch instead of three. It is the same M to rounding. The three launches are bound by
 latency: at d0 = 0.01 m they take 35 us eager on the H200 for 2 142 listed cells, against 37 MB of W to read
-(benchmarks/RESULTS.md, session 17). The fold itself is not yet measured on a GPU.
+(benchmarks/RESULTS.md, session 17); the fold itself is not yet measured on a GPU. It is on by default on a GPU
+only: on the CPU, where a launch has no latency to save, its build made a step of kleefsman_3d at d0 = 0.025 m
+take 805 ms instead of 503.
 
 M is symmetric and positive definite, so CG applies:
 
