@@ -280,15 +280,17 @@ def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
         assert np.abs(stored[occupied] - kp).max() <= 1e-14 * np.abs(kp).max()
 
 
-def test_folded_cycle_part_is_the_matrix_of_the_grid_above_the_coarsest():
+@pytest.mark.parametrize("name, overrides", [("kleefsman_3d", {"particles.spacing": 0.04}), ("dambreak_2d", {})])
+def test_folded_cycle_part_is_the_matrix_of_the_grid_above_the_coarsest(name, overrides):
     # With few listed cells on the grid above the coarsest (wisph.multigrid.FOLD_ROWS), a cycle applies that
     # grid's restriction, coarsest solve and post-smoothing as one matrix, W = omega D^-1 (2 I - omega K D^-1)
     # + c B S B^T with B = (I - omega D^-1 K) P. The stored W must equal that product formed here in numpy from
     # the stored stencil and the coarsest solve S, over the listed cells (rows by list number, at the stride of
     # the grid's launch width), and z = M r with the fold must equal z through the grids (1e-12 relative: the
     # same float64 sums in another order). A count grown past the stride since the last fit must leave the
-    # cells past it without a correction (y = 0) and the others with the rows of W that the stride holds.
-    run = Simulation(load_scene("kleefsman_3d", {"particles.spacing": 0.04}), device="cpu")  # two grids and the coarsest
+    # cells past it without a correction (y = 0) and the others with the rows of W that the stride holds. In 3D
+    # and in 2D (a coupling block of 2 x 2 x 1), each with two grids and the coarsest.
+    run = Simulation(load_scene(name, overrides), device="cpu")
     assert not run.step.ppe.multigrid._foldable  # on a GPU only by default
     run.step.ppe.multigrid._foldable = True
     run.advance()
