@@ -14,13 +14,20 @@ from wisph.scenes import load_scene
 from wisph.simulation import Simulation
 
 
-def test_device_loop_equals_host_checked_loop():
-    scene = load_scene("dambreak_2d", {"particles.spacing": 0.146 / 12})
+@pytest.mark.parametrize("fold", [False, True])
+def test_device_loop_equals_host_checked_loop(fold):
+    # Also with the multigrid's fold (on by default on a GPU only), whose launches the device loop records too:
+    # at the scene's own spacing, where the hierarchy has a grid to fold (two grids and the coarsest).
+    scene = load_scene("dambreak_2d", {} if fold else {"particles.spacing": 0.146 / 12})
     runs = [Simulation(scene, device="cpu") for _ in range(2)]
     runs[1].step.ppe.mode = "chunked"
     assert runs[0].step.ppe.mode == "device_loop"
+    for run in runs:
+        run.step.ppe.multigrid._foldable = fold
+        assert len(run.step.ppe.multigrid.levels) > 2 or not fold
     for _ in range(30):
         reports = [run.advance() for run in runs]
+        assert all(run.step.ppe.multigrid.folded == fold for run in runs)
         assert reports[0].ppe.iterations == reports[1].ppe.iterations
         assert reports[0].ppe.converged and reports[1].ppe.converged
     state = [run.particles.to_numpy(["p", "x"]) for run in runs]
