@@ -93,7 +93,7 @@ def iteration_bytes(simulation: Simulation) -> int:
     if multigrid is not None:
         total += 2 * 6 * pairs + 96 * n
         occupancy = grid_occupancy(multigrid)
-        grids = multigrid.levels[:-2] if multigrid.folded else multigrid.levels[:-1]  # restricted and smoothed
+        grids = multigrid.cycle_levels[:-1]  # restricted and smoothed
         for level, stencil, (_, rows) in zip(grids, multigrid.stencils, occupancy):
             coupling = math.prod(level.reach[axis] + 1 for axis in range(3))
             total += multigrid.cycles * rows * (8 * (stencil + coupling) + 80)

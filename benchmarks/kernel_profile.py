@@ -74,7 +74,7 @@ LEVEL_KERNELS = {"_grid_restrict": False, "_grid_postsmooth": True}
 
 def level_table(multigrid, results) -> list[dict]:
     """Mean microseconds per launch of each grid kernel on each level, from the timings in launch order."""
-    grids = len(multigrid.levels) - (2 if multigrid.folded else 1)
+    grids = len(multigrid.cycle_levels) - 1
     rows = []
     for kernel, upward in LEVEL_KERNELS.items():
         times = [r.elapsed for r in results if r.name.startswith(f"forward kernel {kernel}_")]

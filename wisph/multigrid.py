@@ -600,20 +600,30 @@ def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level, stride: int
 # is applied as one dense matrix over its listed cells, built once per step from S.
 
 @wp.func
-def _coarse_of_slot(fine: Level, coarse: Level, c: wp.vec3i, slot: int) -> int:
-    """The coarse cell of fine cell c's coupling ``slot`` (:func:`_coupling_slot`), clamped into the coarse grid
-    as :func:`_grid_postsmooth_at` reads it (a slot past the edge has coupling 0)."""
-    side = wp.vec3i(fine.reach[1] + 1, fine.reach[2] + 1, 1)
-    b = wp.vec3i(slot // (side[0] * side[1]), (slot // side[1]) % side[0], slot % side[1])
-    return _flat(wp.min(c / 2 + _parent_base(c, fine.reach) + b, coarse.dims - wp.vec3i(1, 1, 1)), coarse.dims)
-
-
-@wp.func
-def _smoothed_prolongation(fine: Level, cell: int, c: wp.vec3i, slot: int, omega: wp.float64) -> wp.float64:
-    """B = (I - omega D^-1 K) P between fine cell ``cell`` (at c) and the coarse cell of its coupling ``slot``."""
-    own = wp.where(slot == _coupling_slot(-_parent_base(c, fine.reach), fine.reach), wp.float64(1.0),
-                   wp.float64(0.0))
-    return own - omega * fine.inv_diag[cell] * fine.coupling[slot * fine.diag.shape[0] + cell]
+def _smoothed_prolongation_sum(fine: Level, coarse: Level, cell: int, omega: wp.float64,
+                               v: wp.array(dtype=wp.float64), start: int, step: int) -> wp.float64:
+    """sum_q B[cell, q] v[start + step * (q's list number)] over the coarse cells q around fine cell ``cell``
+    that hold a row, B = (I - omega D^-1 K) P from the cell's couplings (the coarse cells as
+    :func:`_grid_postsmooth_at` reads them, clamped into the grid: a slot past the edge has coupling 0)."""
+    cells = fine.diag.shape[0]
+    c = _coords(cell, fine.dims)
+    relative = _parent_base(c, fine.reach)
+    base = c / 2 + relative
+    own = _coupling_slot(-relative, fine.reach)
+    hi = coarse.dims - wp.vec3i(1, 1, 1)
+    scale = omega * fine.inv_diag[cell]
+    s = wp.float64(0.0)
+    slot = int(0)
+    for bx in range(fine.reach[0] + 1):
+        for by in range(fine.reach[1] + 1):
+            for bz in range(fine.reach[2] + 1):
+                q = _flat(wp.min(base + wp.vec3i(bx, by, bz), hi), coarse.dims)
+                weight = wp.where(slot == own, wp.float64(1.0), wp.float64(0.0))
+                weight -= scale * fine.coupling[slot * cells + cell]
+                if weight != wp.float64(0.0) and coarse.inv_diag[q] != wp.float64(0.0):
+                    s += weight * v[start + step * (coarse.rank[q] - 1)]
+                slot += 1
+    return s
 
 
 @wp.kernel
@@ -624,16 +634,8 @@ def _fold_transfer(solve: wp.array(dtype=wp.float64), fine: Level, coarse: Level
     a, b = wp.tid()
     coarse_cells = coarse.diag.shape[0]
     if a < coarse.rank[coarse_cells - 1] and b < wp.min(fine.rank[fine.diag.shape[0] - 1], stride):
-        j = fine.rows[b]
-        c = _coords(j, fine.dims)
-        row = coarse.rows[a] * coarse_cells
-        s = wp.float64(0.0)
-        for slot in range(_coupling_size(fine.reach)):
-            q = _coarse_of_slot(fine, coarse, c, slot)
-            weight = _smoothed_prolongation(fine, j, c, slot, omega)
-            if weight != wp.float64(0.0) and coarse.inv_diag[q] != wp.float64(0.0):
-                s += solve[row + coarse.rank[q] - 1] * weight
-        transfer[a * stride + b] = s
+        transfer[a * stride + b] = _smoothed_prolongation_sum(fine, coarse, fine.rows[b], omega, solve,
+                                                              coarse.rows[a] * coarse_cells, 1)
 
 
 @wp.kernel
@@ -648,21 +650,15 @@ def _fold_solve(transfer: wp.array(dtype=wp.float64), fine: Level, coarse: Level
     if a < solved and b < solved:
         i = fine.rows[a]
         j = fine.rows[b]
-        c = _coords(i, fine.dims)
-        d = _coords(j, fine.dims) - c
+        d = _coords(j, fine.dims) - _coords(i, fine.dims)
         inv = fine.inv_diag[i]
         local = wp.float64(0.0)
         if i == j:
             local = (wp.float64(2.0) - omega) * omega * inv
         elif wp.abs(d[0]) <= fine.reach[0] and wp.abs(d[1]) <= fine.reach[1] and wp.abs(d[2]) <= fine.reach[2]:
             local = -omega * omega * inv * fine.off[_stencil_index(d, fine.reach) * cells + i] * fine.inv_diag[j]
-        s = wp.float64(0.0)
-        for slot in range(_coupling_size(fine.reach)):
-            q = _coarse_of_slot(fine, coarse, c, slot)
-            weight = _smoothed_prolongation(fine, i, c, slot, omega)
-            if weight != wp.float64(0.0) and coarse.inv_diag[q] != wp.float64(0.0):
-                s += weight * transfer[(coarse.rank[q] - 1) * stride + b]
-        fold[a * stride + b] = local + correction * s
+        fold[a * stride + b] = local + correction * _smoothed_prolongation_sum(fine, coarse, i, omega, transfer, b,
+                                                                               stride)
 
 
 def cycle_weights(cycles: int, low: float, high: float) -> list[float]:
@@ -837,6 +833,12 @@ class Multigrid:
                 self._fold = wp.zeros(width * width, dtype=wp.float64, device=self.device)
                 self._transfer = wp.zeros(self.cells(self.levels[-1]) * width, dtype=wp.float64, device=self.device)
 
+    @property
+    def cycle_levels(self) -> list[Level]:
+        """The levels a grid cycle visits, first grid first: down to the coarsest, or to the folded grid above it
+        (solved by W); it restricts and smooths all but the last."""
+        return self.levels[:-1] if self.folded else self.levels
+
     def launch_layout(self) -> tuple:
         """What the cycle's launches depend on besides the arrays of the levels: the widths and the fold (the PPE
         keys its captured solve by it)."""
@@ -906,11 +908,11 @@ class Multigrid:
     def _grid_cycle(self, last_cycle: bool, launch) -> None:
         """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the
         next cycle unless this is the last one."""
-        dev, omega = self.device, self.omega
+        dev, omega, levels = self.device, self.omega, self.cycle_levels
         if self.folded:  # the cycle ends on the folded grid, solved by W
-            levels, solve, stride = self.levels[:-1], self._fold, self.widths[-2]
+            solve, stride = self._fold, self.widths[-2]
         else:
-            levels, solve, stride = self.levels, self._solve, self.cells(self.levels[-1])
+            solve, stride = self._solve, self.cells(levels[-1])
         for fine, coarse, width in zip(levels, levels[1:], self.widths):
             launch(_grid_restrict, dim=width, inputs=[fine, coarse, omega, width], device=dev)
         last = levels[-1]
