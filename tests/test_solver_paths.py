@@ -333,8 +333,7 @@ def test_folded_cycle_part_is_the_matrix_of_the_grid_above_the_coarsest(name, ov
 
     short = len(listed) - 3
     multigrid.widths[1] = short
-    multigrid._fold = wp.zeros(short * short, dtype=wp.float64, device=run.device)
-    multigrid._transfer = wp.zeros(coarse_cells * short, dtype=wp.float64, device=run.device)
+    multigrid._fold_arrays(short)
     multigrid._build_fold()
     residual = np.random.default_rng(6).standard_normal(multigrid.cells(fine))
     fine.r.assign(residual)

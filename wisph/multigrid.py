@@ -828,10 +828,13 @@ class Multigrid:
                 self.widths[index] = min(self.cells(level), LAUNCH_GRAIN * max(1, math.ceil(1.25 * count / LAUNCH_GRAIN)))
         if self._foldable:
             self.folded = int(seen[-2]) <= FOLD_ROWS
-            width = self.widths[-2]
-            if self.folded and self._fold.shape[0] != width * width:
-                self._fold = wp.zeros(width * width, dtype=wp.float64, device=self.device)
-                self._transfer = wp.zeros(self.cells(self.levels[-1]) * width, dtype=wp.float64, device=self.device)
+            if self.folded and self._fold.shape[0] != self.widths[-2] ** 2:
+                self._fold_arrays(self.widths[-2])
+
+    def _fold_arrays(self, width: int) -> None:
+        """W and T = S B^T for ``width`` listed cells of the folded grid (its launch width: their stride)."""
+        self._fold = wp.zeros(width * width, dtype=wp.float64, device=self.device)
+        self._transfer = wp.zeros(self.cells(self.levels[-1]) * width, dtype=wp.float64, device=self.device)
 
     @property
     def cycle_levels(self) -> list[Level]:
