@@ -18,7 +18,7 @@ The two list columns test whether a launch over a mostly empty grid costs by the
 blocks, each waiting on its loads) or by the cells that hold a row; the last line times the library's product
 on the first grid by block size, which sets how many blocks share an SM.
 
-and the coarsest grid's solve as a dense matrix (one thread, or one 32-lane block, per row). Apart from the
+and the library's coarsest solve (its dense apply, rows by cell or folded) by lanes per row. Apart from the
 library's, the kernels are the alternatives measured; each result is checked against the first.
 
     python benchmarks/grid_stencil.py cuda:0
@@ -32,7 +32,8 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
 
-from wisph.multigrid import Level, _coords, _flat, _grid_apply, _stencil_offset  # noqa: E402
+from wisph.multigrid import (COARSEST_CELLS, LAUNCH_GRAIN, Level, _coarsest_solve, _coords, _flat, _grid_apply,  # noqa: E402
+                             _solve_lanes, _stencil_offset)
 
 
 @wp.kernel
@@ -127,26 +128,6 @@ def k_warp_per_cell(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.flo
         y[cell] = total[0]
 
 
-@wp.kernel
-def k_dense_thread(z: wp.array2d(dtype=wp.float64), r: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
-    row = wp.tid()
-    s = wp.float64(0.0)
-    for j in range(r.shape[0]):
-        s += z[row, j] * r[j]
-    y[row] = s
-
-
-@wp.kernel
-def k_dense_warp(z: wp.array2d(dtype=wp.float64), r: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
-    row, lane = wp.tid()
-    s = wp.float64(0.0)
-    for j in range(lane, r.shape[0], 32):
-        s += z[row, j] * r[j]
-    total = wp.tile_sum(wp.tile(s))
-    if lane == 0:
-        y[row] = total[0]
-
-
 def make_level(dims, fraction, device, aos):
     rng = np.random.default_rng(1)
     cells = int(np.prod(dims))
@@ -171,6 +152,44 @@ def library_level(dims, reach, diag, off) -> Level:
     level = Level()
     level.dims, level.reach, level.diag, level.off = dims, reach, diag, off
     return level
+
+
+def coarsest_shapes(grids, device):
+    """(cells, listed, stride, by_cell) of the library's two uses of :func:`_coarsest_solve` on this hierarchy:
+    the Chebyshev solve of the library's coarsest grid (:data:`COARSEST_CELLS`; rows by cell) and the fold of the one above it (rows by list position,
+    the stride its launch width, :data:`LAUNCH_GRAIN` steps a quarter past the count)."""
+    last = next(index for index, g in enumerate(grids) if math.prod(g) <= COARSEST_CELLS[3])
+    shapes = []
+    for g, by_cell in ((grids[last], 1), (grids[last - 1], 0)):
+        diag = make_level(g, 0.4, device, aos=False)[0].numpy()
+        listed = int(np.count_nonzero(diag))
+        stride = diag.size if by_cell else LAUNCH_GRAIN * math.ceil(1.25 * listed / LAUNCH_GRAIN)
+        shapes.append((diag.size, listed, stride, by_cell))
+    return shapes
+
+
+def coarsest_solve_time(device, cells, listed, stride, by_cell, lanes):
+    """us per launch of the library's coarsest solve y = S r with ``lanes`` lanes a row, checked against numpy."""
+    rng = np.random.default_rng(3)
+    rows = np.sort(rng.choice(cells, listed, replace=False)).astype(np.int32)
+    rank = np.zeros(cells, dtype=np.int32)
+    rank[rows] = 1
+    level = Level()
+    f = lambda a, dtype=wp.float64: wp.array(np.ascontiguousarray(a), dtype=dtype, device=device)  # noqa: E731
+    level.diag = f(np.where(rank == 1, 1.0, 0.0))
+    level.rank, level.rows = f(np.cumsum(rank).astype(np.int32), wp.int32), f(np.resize(rows, cells), wp.int32)
+    r = np.zeros(cells)
+    r[rows] = rng.standard_normal(listed)
+    level.r, level.y = f(r), f(np.zeros(cells))
+    solve = rng.standard_normal(stride * stride)
+    solve_array = f(solve)
+    lanes = lanes if device.is_cuda else 1
+    us = timed_graph(device, lambda: wp.launch(_coarsest_solve, dim=[stride, lanes],
+                                               inputs=[solve_array, level, stride, by_cell], block_dim=lanes,
+                                               device=device))
+    matrix = solve.reshape(stride, stride)[rows if by_cell else np.arange(listed)][:, :listed]
+    assert np.allclose(level.y.numpy()[rows], matrix @ r[rows], rtol=1e-12, atol=1e-12), lanes
+    return us
 
 
 def timed_graph(device, launch, repeat=50):
@@ -238,14 +257,12 @@ def main():
             elif device.is_cuda or variant != "warp per cell":  # a CPU block is one thread: no block sum there
                 assert np.allclose(y.numpy(), reference, rtol=1e-12, atol=1e-12), variant
         print(f"| {math.prod(g)} | {active} | " + " | ".join(f"{t:.2f}" for t in row) + " |")
-    n = math.prod(grids[-1])
-    z = wp.array(np.random.default_rng(2).standard_normal((n, n)), dtype=wp.float64, device=device)
-    r = wp.array(np.ones(n), dtype=wp.float64, device=device)
-    y = wp.zeros(n, dtype=wp.float64, device=device)
-    a = timed_graph(device, lambda: wp.launch(k_dense_thread, dim=n, inputs=[z, r, y], device=device))
-    b = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[n, 32], inputs=[z, r, y], block_dim=32, device=device))
-    e = timed_graph(device, lambda: wp.launch(k_dense_warp, dim=[1, 32], inputs=[z, r, y], block_dim=32, device=device))
-    print(f"dense {n} x {n} apply: thread per row {a:.2f} us, warp per row {b:.2f} us; empty-ish launch {e:.2f} us")
+    for cells, listed, stride, by_cell in coarsest_shapes(grids, device):
+        times = {lanes: coarsest_solve_time(device, cells, listed, stride, by_cell, lanes)
+                 for lanes in (32, 64, 128, 256, _solve_lanes(stride))}
+        print(f"coarsest solve, {listed} of {cells} cells, stride {stride} ({'by cell' if by_cell else 'folded'}), "
+              f"us by lanes per row (the library's: {_solve_lanes(stride)}): "
+              + ", ".join(f"{lanes}: {us:.2f}" for lanes, us in times.items()))
     diag, off, v, y, _ = make_level(grids[0], 0.4, device, aos=False)
     level = library_level(wp.vec3i(*grids[0]), reach, diag, off)
     sizes = {size: timed_graph(device, lambda: wp.launch(k_library, dim=diag.shape[0], inputs=[level, v, y],

@@ -129,6 +129,11 @@ LAUNCH_GRAIN = 256
 # the most listed cells of the grid above the coarsest for which a cycle applies its part as one dense matrix
 # (the fold, _fold_solve): the matrix is read whole once per cycle, count^2 * 8 bytes (72 MB at this bound)
 FOLD_ROWS = 3000
+# the coarsest solve's dense apply (_coarsest_solve) gives each row a block of lanes, each lane about this many of
+# the row's columns, in whole warps up to SOLVE_LANES: with one warp a row, W's 2 142 columns took 67 dependent
+# loads a lane and 40 us a launch on an H100 (benchmarks/RESULTS.md, session 18)
+COLUMNS_PER_LANE = 8
+SOLVE_LANES = 256
 
 
 @wp.struct
@@ -661,6 +666,12 @@ def _fold_solve(transfer: wp.array(dtype=wp.float64), fine: Level, coarse: Level
                                                                                stride)
 
 
+def _solve_lanes(columns: int) -> int:
+    """Lanes per row of the coarsest solve's apply for rows of at most ``columns`` columns: about
+    :data:`COLUMNS_PER_LANE` each, in whole warps, at most :data:`SOLVE_LANES`."""
+    return min(SOLVE_LANES, 32 * max(1, math.ceil(columns / (32 * COLUMNS_PER_LANE))))
+
+
 def cycle_weights(cycles: int, low: float, high: float) -> list[float]:
     """Weights tau_k of the grid cycles: y_k = y_{k-1} + tau_k V (r_1 - K_1 y_{k-1}) from y_0 = 0, so that
     the error after them is prod_k (1 - tau_k t) for an eigenvalue t of V K_1. One cycle has weight 1; more
@@ -751,7 +762,6 @@ class Multigrid:
         # the coarsest solve as a matrix S (cells x cells), and the Chebyshev steps' work matrices
         self._solve, self._step, self._iterate = (wp.zeros(cells * cells, dtype=wp.float64, device=self.device)
                                                   for _ in range(3))
-        self._lanes = 32 if self.device.is_cuda else 1  # threads per row of the coarsest solve
         # each grid's count of listed cells (_row_list), and the counts as the host last saw them: copied after
         # the build into pinned memory without a wait, read at the next build (see _fit_launches)
         self._counts = wp.zeros(len(self.levels), dtype=wp.int32, device=self.device)
@@ -919,8 +929,9 @@ class Multigrid:
         for fine, coarse, width in zip(levels, levels[1:], self.widths):
             launch(_grid_restrict, dim=width, inputs=[fine, coarse, omega, width], device=dev)
         last = levels[-1]
-        launch(_coarsest_solve, dim=[stride, self._lanes], inputs=[solve, last, stride, int(not self.folded)],
-               block_dim=self._lanes, device=dev)
+        lanes = _solve_lanes(stride) if dev.is_cuda else 1  # a CPU block is one thread
+        launch(_coarsest_solve, dim=[stride, lanes], inputs=[solve, last, stride, int(not self.folded)],
+               block_dim=lanes, device=dev)
         for fine, coarse, width in reversed(list(zip(levels, levels[1:], self.widths))):
             clear = last_cycle or fine is not levels[0]
             launch(_grid_postsmooth, dim=width,
