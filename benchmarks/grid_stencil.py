@@ -156,8 +156,9 @@ def library_level(dims, reach, diag, off) -> Level:
 
 def coarsest_shapes(grids, device):
     """(cells, listed, stride, by_cell) of the library's two uses of :func:`_coarsest_solve` on this hierarchy:
-    the Chebyshev solve of the library's coarsest grid (:data:`COARSEST_CELLS`; rows by cell) and the fold of the one above it (rows by list position,
-    the stride its launch width, :data:`LAUNCH_GRAIN` steps a quarter past the count)."""
+    the Chebyshev solve of the library's coarsest grid (:data:`COARSEST_CELLS`; rows by cell) and the fold of
+    the one above it (rows by list position, the stride its launch width, :data:`LAUNCH_GRAIN` steps a quarter
+    past the count)."""
     last = next(index for index, g in enumerate(grids) if math.prod(g) <= COARSEST_CELLS[3])
     shapes = []
     for g, by_cell in ((grids[last], 1), (grids[last - 1], 0)):

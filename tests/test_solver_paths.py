@@ -112,7 +112,7 @@ def test_grid_cycle_walks_its_lists_whole_at_any_launch_width():
     # then its solve matrix's stride, kept) and not. Tolerance 1e-12 relative: the same sums, added into the
     # coarse cells in another order.
     run = Simulation(load_scene("kleefsman_3d", {"particles.spacing": 0.04}), device="cpu")  # two grids and the coarsest
-    run.step.ppe.multigrid._foldable = True  # on a GPU by default
+    run.step.ppe.multigrid._foldable = True  # off by default
     run.advance()
     run.advance()
     ppe, n = run.step.ppe, run.particles.n
@@ -298,7 +298,7 @@ def test_folded_cycle_part_is_the_matrix_of_the_grid_above_the_coarsest(name, ov
     # cells past it without a correction (y = 0) and the others with the rows of W that the stride holds. In 3D
     # and in 2D (a coupling block of 2 x 2 x 1), each with two grids and the coarsest.
     run = Simulation(load_scene(name, overrides), device="cpu")
-    assert not run.step.ppe.multigrid._foldable  # on a GPU only by default
+    assert not run.step.ppe.multigrid._foldable  # off by default
     run.step.ppe.multigrid._foldable = True
     run.advance()
     ppe, n = run.step.ppe, run.particles.n

@@ -44,9 +44,12 @@ residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with B = (I - omega D^
 solve. W is built once per step over its listed cells (:func:`_fold_transfer`, :func:`_fold_solve`) and each
 cycle applies it in one launch instead of three. It is the same M to rounding. The three launches are bound by
 latency: at d0 = 0.01 m they take 35 us eager on the H200 for 2 142 listed cells, against 37 MB of W to read
-(benchmarks/RESULTS.md, session 17); the fold itself is not yet measured on a GPU. It is on by default on a GPU
-only: on the CPU, where a launch has no latency to save, its build made a step of kleefsman_3d at d0 = 0.025 m
-take 805 ms instead of 503.
+(benchmarks/RESULTS.md, session 17). On an H100 the fold as first written lost 0.47 ms a step (10.55 against
+10.08 ms at t = 0.5 s on kleefsman_3d_fine): its apply, one warp a row, took 40 us a launch, bound by each
+lane's 67 dependent column steps, not by W's bytes (11 us). The apply now gives a row up to 256 lanes
+(:func:`_solve_lanes`), not yet measured on a GPU (benchmarks/RESULTS.md, session 18). So the fold is off by
+default; on the CPU, where a launch has no latency to save, its build made a step of kleefsman_3d at
+d0 = 0.025 m take 805 ms instead of 503.
 
 M is symmetric and positive definite, so CG applies:
 
@@ -712,15 +715,14 @@ class Multigrid:
     level-1 cell size in units of d0, ``omega`` the Jacobi damping (< 1), ``correction`` the scale of the
     coarse correction (0 < c < 2), ``cycles`` the number of grid V-cycles that solve for the first grid's
     correction and [``cycle_low``, ``cycle_high``] the spectrum their weights are made for; ``fold`` lets a
-    cycle apply the grid above the coarsest as one matrix (:data:`FOLD_ROWS`; by default on a GPU only, where
-    the launches it saves are bound by latency: on the CPU its build costs more than it saves); see the module
-    docstring.
+    cycle apply the grid above the coarsest as one matrix (:data:`FOLD_ROWS`; off by default until a GPU
+    measures its apply by lanes: on the CPU its build costs more than it saves); see the module docstring.
     """
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
                  omega: float = 0.9, coarsest: int | None = None, coarsest_sweeps: int = 16, correction: float = 1.5,
                  cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.25, cycle_high: float = 2.0,
-                 fold: bool | None = None):
+                 fold: bool = False):
         self.device = wp.get_device(device)
         coarsest = COARSEST_CELLS[dimension] if coarsest is None else coarsest
         self.omega = wp.float64(omega)
@@ -772,7 +774,7 @@ class Multigrid:
         self.widths = [self.cells(level) for level in self.levels]
         # the fold (_fold_solve) of the grid above the coarsest, unless that is the first grid: whether the cycle
         # uses it (set with the widths), W and T = S B^T (rows as many as the grid's width: its listed cells)
-        self._foldable = len(self.levels) > 2 and (self.device.is_cuda if fold is None else fold)
+        self._foldable = len(self.levels) > 2 and fold
         self.folded = False
         self._fold, self._transfer = (wp.zeros(0, dtype=wp.float64, device=self.device) for _ in range(2))
         self._fitted = False
