@@ -32,8 +32,8 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
 
-from wisph.multigrid import (COARSEST_CELLS, LAUNCH_GRAIN, Level, _coarsest_solve, _coords, _flat, _grid_apply,  # noqa: E402
-                             _solve_lanes, _stencil_offset)
+from wisph.multigrid import (COARSEST_CELLS, Level, _coarsest_solve, _coords, _flat, _grid_apply,  # noqa: E402
+                             _launch_width, _solve_lanes, _stencil_offset)
 
 
 @wp.kernel
@@ -157,14 +157,13 @@ def library_level(dims, reach, diag, off) -> Level:
 def coarsest_shapes(grids, device):
     """(cells, listed, stride, by_cell) of the library's two uses of :func:`_coarsest_solve` on this hierarchy:
     the Chebyshev solve of the library's coarsest grid (:data:`COARSEST_CELLS`; rows by cell) and the fold of
-    the one above it (rows by list position, the stride its launch width, :data:`LAUNCH_GRAIN` steps a quarter
-    past the count)."""
+    the one above it (rows by list position, the stride its launch width, :func:`_launch_width`)."""
     last = next(index for index, g in enumerate(grids) if math.prod(g) <= COARSEST_CELLS[3])
     shapes = []
     for g, by_cell in ((grids[last], 1), (grids[last - 1], 0)):
         diag = make_level(g, 0.4, device, aos=False)[0].numpy()
         listed = int(np.count_nonzero(diag))
-        stride = diag.size if by_cell else LAUNCH_GRAIN * math.ceil(1.25 * listed / LAUNCH_GRAIN)
+        stride = diag.size if by_cell else _launch_width(listed, diag.size)
         shapes.append((diag.size, listed, stride, by_cell))
     return shapes
 
@@ -259,10 +258,11 @@ def main():
                 assert np.allclose(y.numpy(), reference, rtol=1e-12, atol=1e-12), variant
         print(f"| {math.prod(g)} | {active} | " + " | ".join(f"{t:.2f}" for t in row) + " |")
     for cells, listed, stride, by_cell in coarsest_shapes(grids, device):
+        library = _solve_lanes(stride)
         times = {lanes: coarsest_solve_time(device, cells, listed, stride, by_cell, lanes)
-                 for lanes in (32, 64, 128, 256, _solve_lanes(stride))}
+                 for lanes in sorted({32, 64, 128, 256, library})}
         print(f"coarsest solve, {listed} of {cells} cells, stride {stride} ({'by cell' if by_cell else 'folded'}), "
-              f"us by lanes per row (the library's: {_solve_lanes(stride)}): "
+              f"us by lanes per row (the library's: {library}): "
               + ", ".join(f"{lanes}: {us:.2f}" for lanes, us in times.items()))
     diag, off, v, y, _ = make_level(grids[0], 0.4, device, aos=False)
     level = library_level(wp.vec3i(*grids[0]), reach, diag, off)

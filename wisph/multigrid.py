@@ -669,6 +669,12 @@ def _fold_solve(transfer: wp.array(dtype=wp.float64), fine: Level, coarse: Level
                                                                                stride)
 
 
+def _launch_width(count: int, cells: int) -> int:
+    """The launch width of a grid's cycle kernels for ``count`` listed cells of its ``cells``: a quarter more,
+    rounded up to :data:`LAUNCH_GRAIN`, at most the grid."""
+    return min(cells, LAUNCH_GRAIN * max(1, math.ceil(1.25 * count / LAUNCH_GRAIN)))
+
+
 def _solve_lanes(columns: int) -> int:
     """Lanes per row of the coarsest solve's apply for rows of at most ``columns`` columns: about
     :data:`COLUMNS_PER_LANE` each, in whole warps, at most :data:`SOLVE_LANES`."""
@@ -837,7 +843,7 @@ class Multigrid:
         for index, level in enumerate(self.levels[:-1]):
             count, width = int(seen[index]), self.widths[index]
             if count > width or 2 * count < width:
-                self.widths[index] = min(self.cells(level), LAUNCH_GRAIN * max(1, math.ceil(1.25 * count / LAUNCH_GRAIN)))
+                self.widths[index] = _launch_width(count, self.cells(level))
         if self._foldable:
             self.folded = int(seen[-2]) <= FOLD_ROWS
             if self.folded and self._fold.shape[0] != self.widths[-2] ** 2:
