@@ -1,0 +1,34 @@
+#!/bin/bash
+# A/B stages on the GPU machine, each version a snapshot tree of the repository (benchmarks/RESULTS.md names the
+# stages it ran). Make a snapshot here, from the root, of the working tree or of a commit:
+#     mkdir -p .gpu/NAME && git ls-files -z | xargs -0 cp --parents -t .gpu/NAME
+#     mkdir -p .gpu/NAME && git archive COMMIT | tar -x -C .gpu/NAME
+# (.gpu listed in .git/info/exclude, carried to the device), then on the device, from the root:
+#     source .devkit/install.sh; bash benchmarks/stages.sh LIMIT_S STAGE...
+# STAGE is kp:NAME (kernel profile at t = 0.5 s), check:NAME (one PCG solve's cost against its floor),
+# full:NAME (the 6 s run), scale:NAME (the scale sweep) or gs:NAME (grid_stencil.py), all on kleefsman_3d_fine;
+# a stage that would start with under 20 s of LIMIT_S left is skipped. Outputs go to $OUT.
+limit=$1; shift
+root=$PWD; start=$(date +%s); site=$HOME/devkit/site; snapshots=${SNAPSHOTS:-$root/.gpu}
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
+for stage in "$@"; do
+  name=${stage%%:*}; rev=${stage#*:}
+  left=$((limit - ($(date +%s) - start))); [ $left -lt 20 ] && { echo "== skip $stage ($left s left)"; continue; }
+  dir=$snapshots/$rev; t0=$(date +%s); echo "== $stage ($(date -u +%H:%M:%S) UTC, $left s left)"
+  cd "$dir/benchmarks" 2>/dev/null || { echo "== no snapshot $dir"; continue; }
+  export PYTHONPATH=$site:$dir
+  case $name in
+    kp) timeout $left python3 kernel_profile.py --device cuda --case kleefsman_3d_fine --at 0.5 --steps 5 \
+          --out $OUT/profile-$rev.json ;;
+    check) timeout $left python3 harness.py --device cuda --cases kleefsman_3d_fine --preconditioners multigrid \
+             --steps 10 --warmup 3 --tolerances 1e-4 1e-6 --out $OUT/check-$rev ;;
+    full) timeout $left python3 harness.py --device cuda --full kleefsman_3d_fine \
+            --set output.snapshot_interval=1.0 --out $OUT/full-$rev ;;
+    scale) timeout $left python3 harness.py --device cuda --cases scale --preconditioners multigrid --steps 10 \
+             --warmup 3 --tolerances --max-particles 3e7 --out $OUT/scale-$rev ;;
+    gs) timeout $left python3 grid_stencil.py cuda:0 ;;
+    *) echo "unknown stage $stage (kp, check, full, scale, gs)" ;;
+  esac
+  echo "== $stage rc=$? in $(( $(date +%s) - t0 )) s"
+  cd "$root"
+done
