@@ -6,17 +6,18 @@
 # (.gpu listed in .git/info/exclude, carried to the device), then on the device, from the root:
 #     source .devkit/install.sh; bash benchmarks/stages.sh LIMIT_S STAGE...
 # STAGE is kp:NAME (kernel profile at t = 0.5 s), check:NAME (one PCG solve's cost against its floor),
-# full:NAME (the 6 s run), scale:NAME (the scale sweep) or gs:NAME (grid_stencil.py), all on kleefsman_3d_fine;
+# full:NAME (the 6 s run), all three on kleefsman_3d_fine, or scale:NAME (the scale sweep) or gs:NAME (grid_stencil.py);
 # a stage that would start with under 20 s of LIMIT_S left is skipped. Outputs go to $OUT.
 limit=$1; shift
-root=$PWD; start=$(date +%s); site=$HOME/devkit/site; snapshots=${SNAPSHOTS:-$root/.gpu}
+root=$PWD; start=$(date +%s); snapshots=${SNAPSHOTS:-$root/.gpu}
+kit_path=$PYTHONPATH  # warp from install.sh; each stage puts its snapshot first
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 for stage in "$@"; do
   name=${stage%%:*}; rev=${stage#*:}
   left=$((limit - ($(date +%s) - start))); [ $left -lt 20 ] && { echo "== skip $stage ($left s left)"; continue; }
   dir=$snapshots/$rev; t0=$(date +%s); echo "== $stage ($(date -u +%H:%M:%S) UTC, $left s left)"
   cd "$dir/benchmarks" 2>/dev/null || { echo "== no snapshot $dir"; continue; }
-  export PYTHONPATH=$site:$dir
+  export PYTHONPATH=$dir:$kit_path
   case $name in
     kp) timeout $left python3 kernel_profile.py --device cuda --case kleefsman_3d_fine --at 0.5 --steps 5 \
           --out $OUT/profile-$rev.json ;;
