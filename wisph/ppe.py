@@ -109,39 +109,12 @@ def _assemble(pairs: Pairs, x: wp.array(dtype=wp.vec3), row_type: wp.array(dtype
 
 @wp.func
 def _coupling_sum(pairs: Pairs, i: int, a: wp.array(dtype=Any), v: wp.array(dtype=wp.float64)) -> wp.float64:
-    """sum_j a_ij v_j over row i's entries, in their order.
-
-    Four entries a pass: their index and coefficient loads, then their gathers of v, issue together, where a
-    loop of one entry a pass waits out each entry's two dependent loads before the next one's (a thread's
-    loads in flight are what a sweep over the pairs is bound by when a wave of threads cannot hide them). The
-    sum is added in the same order as one entry a pass, so the result is the same to the bit."""
+    """sum_j a_ij v_j over row i's entries."""
     n = pairs.count.shape[0]
-    count = pairs.count[i]
     s = wp.float64(0.0)
-    k = int(0)
-    while k + 3 < count:
-        slot = k * n + i
-        j0 = pairs.index[slot]
-        j1 = pairs.index[slot + n]
-        j2 = pairs.index[slot + 2 * n]
-        j3 = pairs.index[slot + 3 * n]
-        a0 = wp.float64(a[slot])
-        a1 = wp.float64(a[slot + n])
-        a2 = wp.float64(a[slot + 2 * n])
-        a3 = wp.float64(a[slot + 3 * n])
-        v0 = v[j0]
-        v1 = v[j1]
-        v2 = v[j2]
-        v3 = v[j3]
-        s += a0 * v0
-        s += a1 * v1
-        s += a2 * v2
-        s += a3 * v3
-        k += 4
-    while k < count:
+    for k in range(pairs.count[i]):
         slot = k * n + i
         s += wp.float64(a[slot]) * v[pairs.index[slot]]
-        k += 1
     return s
 
 
