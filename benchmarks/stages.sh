@@ -7,16 +7,25 @@
 #     source .devkit/install.sh; bash benchmarks/stages.sh LIMIT_S STAGE...
 # STAGE is kp:NAME (kernel profile at t = 0.5 s), check:NAME (one PCG solve's cost against its floor),
 # full:NAME (the 6 s run), all three on kleefsman_3d_fine, or scale:NAME (the scale sweep) or gs:NAME (grid_stencil.py);
-# a stage that would start with under 20 s of LIMIT_S left is skipped. Outputs go to $OUT.
+# every argument is checked before the first stage runs; a stage that would start with under 20 s of LIMIT_S
+# left is skipped. Outputs go to $OUT.
 limit=$1; shift
 root=$PWD; start=$(date +%s); snapshots=${SNAPSHOTS:-$root/.gpu}
+# every argument checked before any stage spends device time
+[[ $limit =~ ^[0-9]+$ ]] || { echo "stages.sh: LIMIT_S '$limit' is not a whole number of seconds" >&2; exit 2; }
+for stage in "$@"; do
+  case ${stage%%:*} in kp|check|full|scale|gs) ;;
+    *) echo "stages.sh: unknown stage '$stage'; allowed: kp, check, full, scale, gs, as STAGE:NAME" >&2; exit 2 ;;
+  esac
+  [ -d "$snapshots/${stage#*:}/benchmarks" ] || { echo "stages.sh: no snapshot tree $snapshots/${stage#*:}" >&2; exit 2; }
+done
 kit_path=$PYTHONPATH  # warp from install.sh; each stage puts its snapshot first
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 for stage in "$@"; do
   name=${stage%%:*}; rev=${stage#*:}
   left=$((limit - ($(date +%s) - start))); [ $left -lt 20 ] && { echo "== skip $stage ($left s left)"; continue; }
   dir=$snapshots/$rev; t0=$(date +%s); echo "== $stage ($(date -u +%H:%M:%S) UTC, $left s left)"
-  cd "$dir/benchmarks" 2>/dev/null || { echo "== no snapshot $dir"; continue; }
+  cd "$dir/benchmarks"
   export PYTHONPATH=$dir:$kit_path
   case $name in
     kp) timeout $left python3 kernel_profile.py --device cuda --case kleefsman_3d_fine --at 0.5 --steps 5 \
@@ -28,7 +37,6 @@ for stage in "$@"; do
     scale) timeout $left python3 harness.py --device cuda --cases scale --preconditioners multigrid --steps 10 \
              --warmup 3 --tolerances --max-particles 3e7 --out $OUT/scale-$rev ;;
     gs) timeout $left python3 grid_stencil.py cuda:0 ;;
-    *) echo "unknown stage $stage (kp, check, full, scale, gs)" ;;
   esac
   echo "== $stage rc=$? in $(( $(date +%s) - t0 )) s"
   cd "$root"
