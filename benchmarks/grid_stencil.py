@@ -15,11 +15,10 @@ written five ways, each timed per launch inside a captured CUDA graph of 50 laun
 - the same with the coefficients stored by list position, ``[s * active + b]``.
 
 The two list columns test whether a launch over a mostly empty grid costs by the cells it launches (waves of
-blocks, each waiting on its loads) or by the cells that hold a row; the last line times the library's product
-on the first grid by block size, which sets how many blocks share an SM.
-
-and the library's coarsest solve (its dense apply, rows by cell or folded) by lanes per row. Apart from the
-library's, the kernels are the alternatives measured; each result is checked against the first.
+blocks, each waiting on its loads) or by the cells that hold a row. The last two lines time the library's
+coarsest solve (its dense apply) by lanes per row, and the library's product on the first grid by block size,
+which sets how many blocks share an SM. Apart from the library's, the kernels are the alternatives measured;
+each result is checked against the first (the coarsest solve against numpy).
 
     python benchmarks/grid_stencil.py cuda:0
 """
@@ -33,7 +32,7 @@ wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
 
 from wisph.multigrid import (COARSEST_CELLS, Level, _coarsest_solve, _coords, _flat, _grid_apply,  # noqa: E402
-                             _launch_width, _solve_lanes, _stencil_offset)
+                             _solve_lanes, _stencil_offset)
 
 
 @wp.kernel
@@ -154,21 +153,14 @@ def library_level(dims, reach, diag, off) -> Level:
     return level
 
 
-def coarsest_shapes(grids, device):
-    """(cells, listed, stride, by_cell) of the library's two uses of :func:`_coarsest_solve` on this hierarchy:
-    the Chebyshev solve of the library's coarsest grid (:data:`COARSEST_CELLS`; rows by cell) and the fold of
-    the one above it (rows by list position, the stride its launch width, :func:`_launch_width`)."""
-    last = next(index for index, g in enumerate(grids) if math.prod(g) <= COARSEST_CELLS[3])
-    shapes = []
-    for g, by_cell in ((grids[last], 1), (grids[last - 1], 0)):
-        diag = make_level(g, 0.4, device, aos=False)[0].numpy()
-        listed = int(np.count_nonzero(diag))
-        stride = diag.size if by_cell else _launch_width(listed, diag.size)
-        shapes.append((diag.size, listed, stride, by_cell))
-    return shapes
+def coarsest_shape(grids, device):
+    """(cells, listed) of the library's coarsest grid on this hierarchy (:data:`COARSEST_CELLS`)."""
+    g = next(g for g in grids if math.prod(g) <= COARSEST_CELLS[3])
+    diag = make_level(g, 0.4, device, aos=False)[0].numpy()
+    return diag.size, int(np.count_nonzero(diag))
 
 
-def coarsest_solve_time(device, cells, listed, stride, by_cell, lanes):
+def coarsest_solve_time(device, cells, listed, lanes):
     """us per launch of the library's coarsest solve y = S r with ``lanes`` lanes a row, checked against numpy."""
     rng = np.random.default_rng(3)
     rows = np.sort(rng.choice(cells, listed, replace=False)).astype(np.int32)
@@ -181,13 +173,12 @@ def coarsest_solve_time(device, cells, listed, stride, by_cell, lanes):
     r = np.zeros(cells)
     r[rows] = rng.standard_normal(listed)
     level.r, level.y = f(r), f(np.zeros(cells))
-    solve = rng.standard_normal(stride * stride)
+    solve = rng.standard_normal(cells * cells)
     solve_array = f(solve)
     lanes = lanes if device.is_cuda else 1
-    us = timed_graph(device, lambda: wp.launch(_coarsest_solve, dim=[stride, lanes],
-                                               inputs=[solve_array, level, stride, by_cell], block_dim=lanes,
-                                               device=device))
-    matrix = solve.reshape(stride, stride)[rows if by_cell else np.arange(listed)][:, :listed]
+    us = timed_graph(device, lambda: wp.launch(_coarsest_solve, dim=[cells, lanes], inputs=[solve_array, level],
+                                               block_dim=lanes, device=device))
+    matrix = solve.reshape(cells, cells)[rows][:, :listed]
     assert np.allclose(level.y.numpy()[rows], matrix @ r[rows], rtol=1e-12, atol=1e-12), lanes
     return us
 
@@ -257,13 +248,11 @@ def main():
             elif device.is_cuda or variant != "warp per cell":  # a CPU block is one thread: no block sum there
                 assert np.allclose(y.numpy(), reference, rtol=1e-12, atol=1e-12), variant
         print(f"| {math.prod(g)} | {active} | " + " | ".join(f"{t:.2f}" for t in row) + " |")
-    for cells, listed, stride, by_cell in coarsest_shapes(grids, device):
-        library = _solve_lanes(stride)
-        times = {lanes: coarsest_solve_time(device, cells, listed, stride, by_cell, lanes)
-                 for lanes in sorted({32, 64, 128, 256, library})}
-        print(f"coarsest solve, {listed} of {cells} cells, stride {stride} ({'by cell' if by_cell else 'folded'}), "
-              f"us by lanes per row (the library's: {library}): "
-              + ", ".join(f"{lanes}: {us:.2f}" for lanes, us in times.items()))
+    cells, listed = coarsest_shape(grids, device)
+    library = _solve_lanes(cells)
+    times = {lanes: coarsest_solve_time(device, cells, listed, lanes) for lanes in sorted({32, 64, 128, 256, library})}
+    print(f"coarsest solve, {listed} of {cells} cells, us by lanes per row (the library's: {library}): "
+          + ", ".join(f"{lanes}: {us:.2f}" for lanes, us in times.items()))
     diag, off, v, y, _ = make_level(grids[0], 0.4, device, aos=False)
     level = library_level(wp.vec3i(*grids[0]), reach, diag, off)
     sizes = {size: timed_graph(device, lambda: wp.launch(k_library, dim=diag.shape[0], inputs=[level, v, y],

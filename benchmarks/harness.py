@@ -81,9 +81,8 @@ def iteration_bytes(simulation: Simulation) -> int:
     kernels walk the grid's list; empty cells are not touched): the restriction's list entry (4), stencil of
     K D^-1, r, t and the coarse r (24), the post-smoothing's list entry (4), couplings K P, inverse diagonal, r
     read and cleared, t, the coarse y and y (48); between two cycles the first grid's list entry, diagonal,
-    stencil, y, u and r (52 bytes with its stencil's 8 each); and on the cycle's last grid (the coarsest, or the
-    grid above it where the cycle folds it, wisph.multigrid.FOLD_ROWS) its solve matrix (8 bytes per pair of
-    cells that hold a row).
+    stencil, y, u and r (52 bytes with its stencil's 8 each); and on the coarsest grid its solve matrix (8 bytes
+    per pair of cells that hold a row).
     """
     nl = simulation.step.ppe.pairs or simulation.step.neighbours.pairs
     pairs = int(nl.count.numpy().sum())
@@ -93,7 +92,7 @@ def iteration_bytes(simulation: Simulation) -> int:
     if multigrid is not None:
         total += 2 * 6 * pairs + 96 * n
         occupancy = grid_occupancy(multigrid)
-        grids = multigrid.cycle_levels[:-1]  # restricted and smoothed
+        grids = multigrid.levels[:-1]  # restricted and smoothed
         for level, stencil, (_, rows) in zip(grids, multigrid.stencils, occupancy):
             coupling = math.prod(level.reach[axis] + 1 for axis in range(3))
             total += multigrid.cycles * rows * (8 * (stencil + coupling) + 80)

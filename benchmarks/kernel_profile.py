@@ -67,14 +67,14 @@ def kernel_profile(simulation, steps: int) -> tuple[dict, float, list]:
     return {name: (count / steps, ms / steps) for name, (count, ms) in table.items()}, iterations / steps, results
 
 
-#: the grid kernels launched once per level above the cycle's last grid (the coarsest, or the folded grid above
-#: it) in each cycle, and whether the cycle visits the levels top down (restriction) or bottom up (post-smoothing)
+#: the grid kernels launched once per level above the coarsest in each cycle, and whether the cycle visits the
+#: levels top down (restriction) or bottom up (post-smoothing)
 LEVEL_KERNELS = {"_grid_restrict": False, "_grid_postsmooth": True}
 
 
 def level_table(multigrid, results) -> list[dict]:
     """Mean microseconds per launch of each grid kernel on each level, from the timings in launch order."""
-    grids = len(multigrid.cycle_levels) - 1
+    grids = len(multigrid.levels) - 1
     rows = []
     for kernel, upward in LEVEL_KERNELS.items():
         times = [r.elapsed for r in results if r.name.startswith(f"forward kernel {kernel}_")]

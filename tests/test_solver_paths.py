@@ -14,20 +14,13 @@ from wisph.scenes import load_scene
 from wisph.simulation import Simulation
 
 
-@pytest.mark.parametrize("fold", [False, True])
-def test_device_loop_equals_host_checked_loop(fold):
-    # Also with the multigrid's fold (on by default on a GPU only), whose launches the device loop records too:
-    # at the scene's own spacing, where the hierarchy has a grid to fold (two grids and the coarsest).
-    scene = load_scene("dambreak_2d", {} if fold else {"particles.spacing": 0.146 / 12})
+def test_device_loop_equals_host_checked_loop():
+    scene = load_scene("dambreak_2d", {"particles.spacing": 0.146 / 12})
     runs = [Simulation(scene, device="cpu") for _ in range(2)]
     runs[1].step.ppe.mode = "chunked"
     assert runs[0].step.ppe.mode == "device_loop"
-    for run in runs:
-        run.step.ppe.multigrid._foldable = fold
-        assert len(run.step.ppe.multigrid.levels) > 2 or not fold
     for _ in range(30):
         reports = [run.advance() for run in runs]
-        assert all(run.step.ppe.multigrid.folded == fold for run in runs)
         assert reports[0].ppe.iterations == reports[1].ppe.iterations
         assert reports[0].ppe.converged and reports[1].ppe.converged
     state = [run.particles.to_numpy(["p", "x"]) for run in runs]
@@ -108,11 +101,9 @@ def test_grid_cycle_walks_its_lists_whole_at_any_launch_width():
     # The grids' cycle kernels walk each grid's list of occupied cells with a launch of a fitted width
     # (wisph.multigrid.Multigrid._fit_launches: a quarter more than the last count, so that one thread takes one
     # cell). A count that grew past the width must still be walked whole: z = M r with 7 threads per grid, each
-    # taking many cells, must equal z with the fitted widths, with the cycle folded (the folded grid's width is
-    # then its solve matrix's stride, kept) and not. Tolerance 1e-12 relative: the same sums, added into the
-    # coarse cells in another order.
+    # taking many cells, must equal z with the fitted widths. Tolerance 1e-12 relative: the same sums, added into
+    # the coarse cells in another order.
     run = Simulation(load_scene("kleefsman_3d", {"particles.spacing": 0.04}), device="cpu")  # two grids and the coarsest
-    run.step.ppe.multigrid._foldable = True  # off by default
     run.advance()
     run.advance()
     ppe, n = run.step.ppe, run.particles.n
@@ -123,14 +114,12 @@ def test_grid_cycle_walks_its_lists_whole_at_any_launch_width():
                                    for count, width, level in zip(counts, fitted[:-1], multigrid.levels))
     r = wp.array(np.random.default_rng(3).standard_normal(n), dtype=wp.float64, device=run.device)
     z, z_narrow = (wp.zeros(n, dtype=wp.float64, device=run.device) for _ in range(2))
-    for folded in (True, False):
-        multigrid.widths, multigrid.folded = list(fitted), folded
-        ppe.apply_preconditioner(r, z)
-        multigrid.widths = [7] * (len(fitted) - 2) + fitted[-2:] if folded else [7] * len(fitted)
-        ppe.apply_preconditioner(r, z_narrow)
-        expected = z.numpy()
-        assert np.abs(expected).max() > 0.0
-        assert np.abs(z_narrow.numpy() - expected).max() <= 1e-12 * np.abs(expected).max()
+    ppe.apply_preconditioner(r, z)
+    multigrid.widths = [7] * len(fitted)
+    ppe.apply_preconditioner(r, z_narrow)
+    expected = z.numpy()
+    assert np.abs(expected).max() > 0.0
+    assert np.abs(z_narrow.numpy() - expected).max() <= 1e-12 * np.abs(expected).max()
 
 
 def test_a_step_whose_neighbour_list_lacked_slots_is_repeated():
@@ -238,7 +227,7 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
     assert np.abs(solve - block).max() <= 1e-10 * np.abs(x).max()
     r = rng.standard_normal(cells)
     level.r.assign(r)
-    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level, cells, 1], block_dim=1,
+    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level], block_dim=1,
               device=run.device)
     expected = x @ (r * occupied)
     assert np.allclose(level.y.numpy(), expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
@@ -285,65 +274,6 @@ def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
             stored[np.arange(cells)[inside], np.ravel_multi_index(target[inside].T, coarse_dims)] += coupling[b, inside]
         assert np.abs(kp).max() > 0.0
         assert np.abs(stored[occupied] - kp).max() <= 1e-14 * np.abs(kp).max()
-
-
-@pytest.mark.parametrize("name, overrides", [("kleefsman_3d", {"particles.spacing": 0.04}), ("dambreak_2d", {})])
-def test_folded_cycle_part_is_the_matrix_of_the_grid_above_the_coarsest(name, overrides):
-    # With few listed cells on the grid above the coarsest (wisph.multigrid.FOLD_ROWS), a cycle applies that
-    # grid's restriction, coarsest solve and post-smoothing as one matrix, W = omega D^-1 (2 I - omega K D^-1)
-    # + c B S B^T with B = (I - omega D^-1 K) P. The stored W must equal that product formed here in numpy from
-    # the stored stencil and the coarsest solve S, over the listed cells (rows by list number, at the stride of
-    # the grid's launch width), and z = M r with the fold must equal z through the grids (1e-12 relative: the
-    # same float64 sums in another order). A count grown past the stride since the last fit must leave the
-    # cells past it without a correction (y = 0) and the others with the rows of W that the stride holds. In 3D
-    # and in 2D (a coupling block of 2 x 2 x 1), each with two grids and the coarsest.
-    run = Simulation(load_scene(name, overrides), device="cpu")
-    assert not run.step.ppe.multigrid._foldable  # off by default
-    run.step.ppe.multigrid._foldable = True
-    run.advance()
-    ppe, n = run.step.ppe, run.particles.n
-    multigrid = ppe.multigrid
-    assert multigrid.folded and len(multigrid.levels) == 3
-    fine, coarse = multigrid.levels[1:]
-    stride, coarse_cells = multigrid.widths[1], multigrid.cells(coarse)
-    omega, c = float(multigrid.omega), float(multigrid.correction)
-    k, coords = _grid_matrix(fine, fine.off, fine.diag.numpy())
-    inv = np.diag(fine.inv_diag.numpy())
-    p = np.zeros((multigrid.cells(fine), coarse_cells))
-    p[np.arange(len(coords)), np.ravel_multi_index((coords // 2).T, [coarse.dims[axis] for axis in range(3)])] = 1.0
-    listed, coarse_listed = (level.rows.numpy()[:level.rank.numpy()[-1]] for level in (fine, coarse))
-    assert 10 < len(coarse_listed) < len(listed) <= stride
-    s = np.zeros((coarse_cells, coarse_cells))
-    s[np.ix_(coarse_listed, coarse_listed)] = multigrid._solve.numpy().reshape(coarse_cells, coarse_cells)[
-        coarse_listed, :len(coarse_listed)]
-    b = (np.eye(len(coords)) - omega * inv @ k) @ p
-    w = (omega * inv @ (2.0 * np.eye(len(coords)) - omega * k @ inv) + c * b @ s @ b.T)[np.ix_(listed, listed)]
-    stored = multigrid._fold.numpy().reshape(stride, stride)[:len(listed), :len(listed)]
-    assert np.abs(w - w.T).max() <= 1e-12 * np.abs(w).max()
-    assert np.abs(stored - w).max() <= 1e-12 * np.abs(w).max()
-    r = wp.array(np.random.default_rng(5).standard_normal(n), dtype=wp.float64, device=run.device)
-    z, z_grids = (wp.zeros(n, dtype=wp.float64, device=run.device) for _ in range(2))
-    ppe.apply_preconditioner(r, z)
-    multigrid.folded = False
-    ppe.apply_preconditioner(r, z_grids)
-    expected = z_grids.numpy()
-    assert np.abs(z.numpy() - expected).max() <= 1e-12 * np.abs(expected).max()
-    # a count past the stride: 3 listed cells fewer than the count fit into it
-    from wisph.multigrid import _coarsest_solve
-
-    short = len(listed) - 3
-    multigrid.widths[1] = short
-    multigrid._fold_arrays(short)
-    multigrid._build_fold()
-    residual = np.random.default_rng(6).standard_normal(multigrid.cells(fine))
-    fine.r.assign(residual)
-    fine.y.assign(np.ones(multigrid.cells(fine)))
-    wp.launch(_coarsest_solve, dim=[short, 1], inputs=[multigrid._fold, fine, short, 0], block_dim=1,
-              device=run.device)
-    y = fine.y.numpy()
-    expected = w[:short, :short] @ residual[listed[:short]]
-    assert np.abs(y[listed[:short]] - expected).max() <= 1e-12 * np.abs(expected).max()
-    assert (y[listed[short:]] == 0.0).all()
 
 
 def test_smoothing_couplings_are_the_matrix_in_float16():

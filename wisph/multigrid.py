@@ -38,19 +38,6 @@ the first grid's cells are empty, and a launch over all of them took about twice
 lists halve the first grid's post-smoothing (24.3 to 12.3 us) and take 0.7 ms (7 %) off a step of
 kleefsman_3d_fine in the impact phase (benchmarks/RESULTS.md, session 17).
 
-The fold: where the grid above the coarsest holds few rows (at most :data:`FOLD_ROWS` listed cells) and is not
-the first grid, its part of a cycle, restriction, coarsest solve and post-smoothing, is one linear map of its
-residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with B = (I - omega D^-1 K) P and S the coarsest
-solve. W is built once per step over its listed cells (:func:`_fold_transfer`, :func:`_fold_solve`) and each
-cycle applies it in one launch instead of three. It is the same M to rounding. The three launches are bound by
-latency: at d0 = 0.01 m they take 35 us eager on the H200 for 2 142 listed cells, against 37 MB of W to read
-(benchmarks/RESULTS.md, session 17). On an H100 the fold as first written lost 0.47 ms a step (10.55 against
-10.08 ms at t = 0.5 s on kleefsman_3d_fine): its apply, one warp a row, took 40 us a launch, bound by each
-lane's 67 dependent column steps, not by W's bytes (11 us). The apply now gives a row up to 256 lanes
-(:func:`_solve_lanes`), not yet measured on a GPU (benchmarks/RESULTS.md, session 18). So the fold is off by
-default; on the CPU, where a launch has no latency to save, its build made a step of kleefsman_3d at
-d0 = 0.025 m take 805 ms instead of 503.
-
 M is symmetric and positive definite, so CG applies:
 
 - Each piece is a fixed linear map and each cycle is symmetric, so M is symmetric.
@@ -100,6 +87,14 @@ Why these choices:
   that it reads only their rows and columns (a test of each cell's row in the loop over all of them made
   it 3 times as slow as the 176-cell grid's, benchmarks/RESULTS.md). In 2D, 200: a larger coarsest grid
   made no difference on dambreak_2d and cost 0.75 iterations on hydrostatic_2d.
+- The coarsest solve's apply gives each row a block of lanes (:func:`_solve_lanes`), about 8 columns each: at
+  d0 = 0.01 m 160 lanes take 3.7 us a launch where 32 took 6.2 (alone, on the H200), and the captured step at
+  t = 0.5 s 0.28 ms less (benchmarks/RESULTS.md, session 30).
+- The grid above the coarsest is not folded into one dense matrix per step. Its restriction, coarsest solve and
+  post-smoothing are one linear map of its residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with
+  B = (I - omega D^-1 K) P, and one launch over W could stand for its three latency-bound ones. Measured, it lost:
+  0.47 ms a step on the H100, 0.23 ms on the H200 with its apply by lanes, W's 37 MB read each cycle and its build
+  costing more than the launches saved (benchmarks/RESULTS.md, sessions 18 and 30).
 
 Measured on kleefsman_3d at d0 = 0.02 m (147 244 particles, cutoff 2h, a step at t = 0.01 s, tolerance 1e-6):
 omega = 2/3, c = 1 (the textbook values) takes 27 iterations; omega = 0.9, c = 1.5 takes 16; two weighted grid
@@ -129,12 +124,9 @@ CHEBYSHEV_THREADS = 65536
 # the grids' cycle kernels launch a thread per listed cell, rounded up to a multiple of this, with room to grow
 # (see Multigrid._fit_launches)
 LAUNCH_GRAIN = 256
-# the most listed cells of the grid above the coarsest for which a cycle applies its part as one dense matrix
-# (the fold, _fold_solve): the matrix is read whole once per cycle, count^2 * 8 bytes (72 MB at this bound)
-FOLD_ROWS = 3000
 # the coarsest solve's dense apply (_coarsest_solve) gives each row a block of lanes, each lane about this many of
-# the row's columns, in whole warps up to SOLVE_LANES: with one warp a row, W's 2 142 columns took 67 dependent
-# loads a lane and 40 us a launch on an H100 (benchmarks/RESULTS.md, session 18)
+# the row's columns, in whole warps up to SOLVE_LANES: 160 lanes for the 1 029 cells at d0 = 0.01 m, the fastest
+# of 32-256 on the H200 (benchmarks/RESULTS.md, session 30)
 COLUMNS_PER_LANE = 8
 SOLVE_LANES = 256
 
@@ -578,95 +570,22 @@ def _chebyshev_step(level: Level, threads: int, d: wp.array(dtype=wp.float64), s
 
 
 @wp.kernel
-def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level, stride: int, by_cell: int):
-    """y = S r on the last grid of the cycle, S a matrix over its listed cells: the coarsest grid's Chebyshev
-    solve (:func:`_chebyshev_step`; ``by_cell``: row of cell i at i * stride, stride its cell count) or the
-    folded solve (:func:`_fold_solve`; row of the a-th listed cell at a * stride); column b for the b-th listed
-    cell. One block per listed cell, its lanes share the row's columns and the block sums them (on the CPU a
-    block is one thread). The empty cells' y was set to 0 with the list (:func:`_row_list`). Listed cells past
-    ``stride`` (a count grown past the folded solve's fit since the last build) get y = 0 and no column: a
-    coarse correction that leaves them out, still positive semi-definite."""
+def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level):
+    """y = S r on the coarsest grid, S the matrix of its Chebyshev solve (:func:`_chebyshev_step`: row of cell i
+    at i * cells, column b for the b-th listed cell), over its listed cells. One block per listed cell, its
+    lanes share the row's columns and the block sums them (on the CPU a block is one thread). The empty cells'
+    y was set to 0 with the list (:func:`_row_list`)."""
     a, lane = wp.tid()
     cells = level.diag.shape[0]
     count = level.rank[cells - 1]
-    solved = wp.min(count, stride)
     s = wp.float64(0.0)
-    if a < solved:  # the same for the whole block
-        row = wp.where(by_cell == 1, level.rows[a], a) * stride
-        for b in range(lane, solved, wp.block_dim()):
+    if a < count:  # the same for the whole block
+        row = level.rows[a] * cells
+        for b in range(lane, count, wp.block_dim()):
             s += solve[row + b] * level.r[level.rows[b]]
     total = wp.tile_sum(wp.tile(s))
-    if lane == 0 and a < solved:
+    if lane == 0 and a < count:
         level.y[level.rows[a]] = total[0]
-        for past in range(a + stride, count, stride):
-            level.y[level.rows[past]] = wp.float64(0.0)
-
-
-# The fold: with a few listed cells on the grid above the coarsest (at most FOLD_ROWS), that grid's part of a
-# cycle (its restriction, the coarsest solve, its post-smoothing: three launches, each bound by latency) is one
-# linear map of its residual, W = omega D^-1 (2 I - omega K D^-1) + c B S B^T with B = (I - omega D^-1 K) P, and
-# is applied as one dense matrix over its listed cells, built once per step from S.
-
-@wp.func
-def _smoothed_prolongation_sum(fine: Level, coarse: Level, cell: int, omega: wp.float64,
-                               v: wp.array(dtype=wp.float64), start: int, step: int) -> wp.float64:
-    """sum_q B[cell, q] v[start + step * (q's list number)] over the coarse cells q around fine cell ``cell``
-    that hold a row, B = (I - omega D^-1 K) P from the cell's couplings (the coarse cells as
-    :func:`_grid_postsmooth_at` reads them, clamped into the grid: a slot past the edge has coupling 0)."""
-    cells = fine.diag.shape[0]
-    c = _coords(cell, fine.dims)
-    relative = _parent_base(c, fine.reach)
-    base = c / 2 + relative
-    own = _coupling_slot(-relative, fine.reach)
-    hi = coarse.dims - wp.vec3i(1, 1, 1)
-    scale = omega * fine.inv_diag[cell]
-    s = wp.float64(0.0)
-    slot = int(0)
-    for bx in range(fine.reach[0] + 1):
-        for by in range(fine.reach[1] + 1):
-            for bz in range(fine.reach[2] + 1):
-                q = _flat(wp.min(base + wp.vec3i(bx, by, bz), hi), coarse.dims)
-                weight = wp.where(slot == own, wp.float64(1.0), wp.float64(0.0))
-                weight -= scale * fine.coupling[slot * cells + cell]
-                if weight != wp.float64(0.0) and coarse.inv_diag[q] != wp.float64(0.0):
-                    s += weight * v[start + step * (coarse.rank[q] - 1)]
-                slot += 1
-    return s
-
-
-@wp.kernel
-def _fold_transfer(solve: wp.array(dtype=wp.float64), fine: Level, coarse: Level, omega: wp.float64, stride: int,
-                   transfer: wp.array(dtype=wp.float64)):
-    """T = S B^T: T[a * stride + b] = sum over the coarse cells q of the b-th listed fine cell j of S[q_a, q] B[j, q],
-    q_a the a-th listed coarse cell (S the coarsest solve, rows by cell, columns by list number)."""
-    a, b = wp.tid()
-    coarse_cells = coarse.diag.shape[0]
-    if a < coarse.rank[coarse_cells - 1] and b < wp.min(fine.rank[fine.diag.shape[0] - 1], stride):
-        transfer[a * stride + b] = _smoothed_prolongation_sum(fine, coarse, fine.rows[b], omega, solve,
-                                                              coarse.rows[a] * coarse_cells, 1)
-
-
-@wp.kernel
-def _fold_solve(transfer: wp.array(dtype=wp.float64), fine: Level, coarse: Level, omega: wp.float64,
-                correction: wp.float64, stride: int, fold: wp.array(dtype=wp.float64)):
-    """W = omega D^-1 (2 I - omega K D^-1) + c B T over the listed cells of the folded grid, the a-th's row at
-    a * stride (T from :func:`_fold_transfer`): the map of its residual to its y that a cycle's restriction,
-    coarsest solve and post-smoothing make (:func:`_grid_restrict`, :func:`_grid_postsmooth`)."""
-    a, b = wp.tid()
-    cells = fine.diag.shape[0]
-    solved = wp.min(fine.rank[cells - 1], stride)
-    if a < solved and b < solved:
-        i = fine.rows[a]
-        j = fine.rows[b]
-        d = _coords(j, fine.dims) - _coords(i, fine.dims)
-        inv = fine.inv_diag[i]
-        local = wp.float64(0.0)
-        if i == j:
-            local = (wp.float64(2.0) - omega) * omega * inv
-        elif wp.abs(d[0]) <= fine.reach[0] and wp.abs(d[1]) <= fine.reach[1] and wp.abs(d[2]) <= fine.reach[2]:
-            local = -omega * omega * inv * fine.off[_stencil_index(d, fine.reach) * cells + i] * fine.inv_diag[j]
-        fold[a * stride + b] = local + correction * _smoothed_prolongation_sum(fine, coarse, i, omega, transfer, b,
-                                                                               stride)
 
 
 def _launch_width(count: int, cells: int) -> int:
@@ -720,15 +639,13 @@ class Multigrid:
     ``lo``/``hi`` bound the particles (those outside are clamped into the edge cells), ``aggregate`` is the
     level-1 cell size in units of d0, ``omega`` the Jacobi damping (< 1), ``correction`` the scale of the
     coarse correction (0 < c < 2), ``cycles`` the number of grid V-cycles that solve for the first grid's
-    correction and [``cycle_low``, ``cycle_high``] the spectrum their weights are made for; ``fold`` lets a
-    cycle apply the grid above the coarsest as one matrix (:data:`FOLD_ROWS`; off by default until a GPU
-    measures its apply by lanes: on the CPU its build costs more than it saves); see the module docstring.
+    correction and [``cycle_low``, ``cycle_high``] the spectrum their weights are made for; see the module
+    docstring.
     """
 
     def __init__(self, n: int, dimension: int, d0: float, radius: float, lo, hi, device, aggregate: float = 2.0,
                  omega: float = 0.9, coarsest: int | None = None, coarsest_sweeps: int = 16, correction: float = 1.5,
-                 cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.25, cycle_high: float = 2.0,
-                 fold: bool = False):
+                 cycles: int = 3, coarsest_low: float = 0.02, cycle_low: float = 0.25, cycle_high: float = 2.0):
         self.device = wp.get_device(device)
         coarsest = COARSEST_CELLS[dimension] if coarsest is None else coarsest
         self.omega = wp.float64(omega)
@@ -778,11 +695,6 @@ class Multigrid:
         #: the launch width of each grid's cycle kernels (threads that walk its list); the coarsest grid's stays its
         #: cell count (its solve has launches of its own)
         self.widths = [self.cells(level) for level in self.levels]
-        # the fold (_fold_solve) of the grid above the coarsest, unless that is the first grid: whether the cycle
-        # uses it (set with the widths), W and T = S B^T (rows as many as the grid's width: its listed cells)
-        self._foldable = len(self.levels) > 2 and fold
-        self.folded = False
-        self._fold, self._transfer = (wp.zeros(0, dtype=wp.float64, device=self.device) for _ in range(2))
         self._fitted = False
 
     def _level(self, dims, reaches, coarsest: bool) -> Level:
@@ -830,8 +742,6 @@ class Multigrid:
         for fine, width in zip(self.levels[:-1], self.widths):
             wp.launch(_cycle_matrices, dim=width, inputs=[fine, width], device=dev)
         self._build_coarsest_solve()
-        if self.folded:
-            self._build_fold()
 
     def _fit_launches(self) -> None:
         """Each grid's launch width from its count of listed cells at the last build: a quarter more than the
@@ -844,26 +754,11 @@ class Multigrid:
             count, width = int(seen[index]), self.widths[index]
             if count > width or 2 * count < width:
                 self.widths[index] = _launch_width(count, self.cells(level))
-        if self._foldable:
-            self.folded = int(seen[-2]) <= FOLD_ROWS
-            if self.folded and self._fold.shape[0] != self.widths[-2] ** 2:
-                self._fold_arrays(self.widths[-2])
-
-    def _fold_arrays(self, width: int) -> None:
-        """W and T = S B^T for ``width`` listed cells of the folded grid (its launch width: their stride)."""
-        self._fold = wp.zeros(width * width, dtype=wp.float64, device=self.device)
-        self._transfer = wp.zeros(self.cells(self.levels[-1]) * width, dtype=wp.float64, device=self.device)
-
-    @property
-    def cycle_levels(self) -> list[Level]:
-        """The levels a grid cycle visits, first grid first: down to the coarsest, or to the folded grid above it
-        (solved by W); it restricts and smooths all but the last."""
-        return self.levels[:-1] if self.folded else self.levels
 
     def launch_layout(self) -> tuple:
-        """What the cycle's launches depend on besides the arrays of the levels: the widths and the fold (the PPE
-        keys its captured solve by it)."""
-        return tuple(self.widths), self.folded
+        """What the cycle's launches depend on besides the arrays of the levels: the widths (the PPE keys its
+        captured solve by them)."""
+        return tuple(self.widths)
 
     def _list_rows(self) -> None:
         """Every grid's list of the cells that hold a row (:func:`_row_list`), and the counts' copy for the host."""
@@ -891,15 +786,6 @@ class Multigrid:
                       inputs=[last, threads, self._step, source, target, wp.float64(keep), wp.float64(scale)],
                       device=dev)
             source, target = target, source
-
-    def _build_fold(self) -> None:
-        """W, the folded grid's part of a cycle as one matrix (:func:`_fold_solve`), from the coarsest solve S."""
-        fine, coarse, width = self.levels[-2], self.levels[-1], self.widths[-2]
-        wp.launch(_fold_transfer, dim=[self.cells(coarse), width],
-                  inputs=[self._solve, fine, coarse, self.omega, width, self._transfer], device=self.device)
-        wp.launch(_fold_solve, dim=[width, width],
-                  inputs=[self._transfer, fine, coarse, self.omega, self.correction, width, self._fold],
-                  device=self.device)
 
     def apply(self, pairs: Pairs, smoother: tuple, diag: wp.array, inv_diag: wp.array, r: wp.array, z: wp.array,
               done: wp.array, sums: wp.array, launch=wp.launch) -> None:
@@ -929,17 +815,13 @@ class Multigrid:
     def _grid_cycle(self, last_cycle: bool, launch) -> None:
         """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the
         next cycle unless this is the last one."""
-        dev, omega, levels = self.device, self.omega, self.cycle_levels
-        if self.folded:  # the cycle ends on the folded grid, solved by W
-            solve, stride = self._fold, self.widths[-2]
-        else:
-            solve, stride = self._solve, self.cells(levels[-1])
+        dev, omega, levels = self.device, self.omega, self.levels
         for fine, coarse, width in zip(levels, levels[1:], self.widths):
             launch(_grid_restrict, dim=width, inputs=[fine, coarse, omega, width], device=dev)
         last = levels[-1]
-        lanes = _solve_lanes(stride) if dev.is_cuda else 1  # a CPU block is one thread
-        launch(_coarsest_solve, dim=[stride, lanes], inputs=[solve, last, stride, int(not self.folded)],
-               block_dim=lanes, device=dev)
+        cells = self.cells(last)
+        lanes = _solve_lanes(cells) if dev.is_cuda else 1  # a CPU block is one thread
+        launch(_coarsest_solve, dim=[cells, lanes], inputs=[self._solve, last], block_dim=lanes, device=dev)
         for fine, coarse, width in reversed(list(zip(levels, levels[1:], self.widths))):
             clear = last_cycle or fine is not levels[0]
             launch(_grid_postsmooth, dim=width,

@@ -427,7 +427,7 @@ class PressureSolver:
     def _cached(self, p: wp.array, make):
         """The captured solve or the recorded iteration for the arrays in use and the multigrid's launch layout
         (``make()`` on a new set: list growth, the two sets that reordering alternates between, or refitted grid
-        launches or fold, :meth:`wisph.multigrid.Multigrid._fit_launches`)."""
+        launches, :meth:`wisph.multigrid.Multigrid._fit_launches`)."""
         nl = self.neighbours
         key = (self.mode, p.ptr, self.a.ptr, nl.index.ptr, nl.count.ptr, self.tolerance, self.max_iterations,
                id(self.multigrid), None if self.multigrid is None else self.multigrid.launch_layout())
