@@ -20,6 +20,7 @@ for stage in "$@"; do
   [ -d "$snapshots/${stage#*:}/benchmarks" ] || { echo "stages.sh: no snapshot tree $snapshots/${stage#*:}" >&2; exit 2; }
 done
 kit_path=$PYTHONPATH  # warp from install.sh; each stage puts its snapshot first
+python3 -c 'import warp' 2>/dev/null || { echo "stages.sh: no warp on PYTHONPATH; source .devkit/install.sh first (a later call on the warm machine must carry .devkit/install.sh again)" >&2; exit 2; }
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 for stage in "$@"; do
   name=${stage%%:*}; rev=${stage#*:}
