@@ -1,0 +1,150 @@
+"""Micro-benchmark: what binds a sweep over the PPE's pairs, on a real neighbour list (benchmarks/RESULTS.md).
+
+Each PCG iteration sweeps the pairs three times (``wisph.ppe._matvec``, and the multigrid's fine restriction and
+post-smoothing, by ``smoother_row_product``); on the H100 they take about 2x the bytes they stream at the
+copy bandwidth. This times, on the list of ``--case`` advanced to ``--at`` seconds, the product y = K v written
+five ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_graph``):
+
+- ``matvec``: the library's ``_matvec`` (float32 couplings, float64 v, with its block sum of v . Kv);
+- ``smoother``: the library's ``smoother_row_product`` (float16 couplings);
+- ``no gather``: the same loads of count, index and coupling, but v read at the row, not at the neighbour;
+- ``gather only``: the neighbours' v summed without couplings (index and v[j] only);
+- ``float32 gather``: the float32 couplings with v gathered from a float32 copy.
+
+The first two and the last are products and are checked against numpy (float64; float16 couplings to 1e-3,
+float32 v to 1e-6 relative); the middle two are cost components, not products, and have no reference. Each line
+gives the bytes the kernel must stream with perfect caching (the gathered v[j] counted once per row), and the
+rate they imply.
+
+    python benchmarks/pair_sweep.py --device cuda --case kleefsman_3d_fine --at 0.5
+    python benchmarks/pair_sweep.py --device cpu --case kleefsman_3d:particles.spacing=0.04 --at 0.01   # smoke test
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import warp as wp
+
+wp.config.log_level = wp.LOG_WARNING
+
+from grid_stencil import timed_graph  # noqa: E402
+from harness import copy_bandwidth, scene_case  # noqa: E402
+
+from wisph.neighbours import Pairs  # noqa: E402
+from wisph.ppe import _matvec, launch_blocks, smoother_row_product  # noqa: E402
+from wisph.simulation import default_device  # noqa: E402
+
+
+@wp.kernel
+def k_smoother(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp.float64, diag: wp.array(dtype=wp.float64),
+               v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    y[i] = smoother_row_product(pairs, i, a_half, scale, diag, v)
+
+
+@wp.kernel
+def k_no_gather(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
+                v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    """Every load of the product but the gather: the index is read (and tested, so that it stays loaded)."""
+    i = wp.tid()
+    n = pairs.count.shape[0]
+    vi = v[i]
+    s = diag[i] * vi
+    for k in range(pairs.count[i]):
+        slot = k * n + i
+        if pairs.index[slot] == i:  # never: a row is not its own neighbour
+            s += wp.float64(1.0)
+        s -= wp.float64(a[slot]) * vi
+    y[i] = s
+
+
+@wp.kernel
+def k_gather_only(pairs: Pairs, v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    n = pairs.count.shape[0]
+    s = v[i]
+    for k in range(pairs.count[i]):
+        s += v[pairs.index[k * n + i]]
+    y[i] = s
+
+
+@wp.kernel
+def k_gather_float32(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
+                     v: wp.array(dtype=wp.float64), v32: wp.array(dtype=wp.float32), y: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    n = pairs.count.shape[0]
+    s = diag[i] * v[i]
+    for k in range(pairs.count[i]):
+        slot = k * n + i
+        s -= wp.float64(a[slot] * v32[pairs.index[slot]])
+    y[i] = s
+
+
+def reference(count, index, a, diag, v):
+    """K v in numpy from the slot-major list: diag_i v_i - sum_j a_ij v_j."""
+    n = count.shape[0]
+    y = diag * v
+    for k in range(int(count.max())):
+        rows = np.flatnonzero(count > k)
+        y[rows] -= a[k * n + rows].astype(np.float64) * v[index[k * n + rows]]
+    return y
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default=default_device())
+    parser.add_argument("--case", default="kleefsman_3d_fine", help="SCENE or SCENE:key=value,... (as the harness)")
+    parser.add_argument("--at", type=float, default=0.5, help="simulated time to reach first (s)")
+    args = parser.parse_args()
+    label, build = scene_case(args.case)
+    simulation = build(args.device)
+    device = simulation.device
+    while simulation.time < args.at - 0.5 * simulation.dt:
+        simulation.advance()
+    wp.synchronize_device(device)
+    ppe = simulation.step.ppe
+    pairs, n = ppe.pairs, ppe.neighbours.n
+    count = pairs.count.numpy()
+    stored = int(count.sum())
+    rng = np.random.default_rng(0)
+    v_host = rng.standard_normal(n)
+    v = wp.array(v_host, dtype=wp.float64, device=device)
+    v32 = wp.array(v_host.astype(np.float32), dtype=wp.float32, device=device)
+    y = wp.zeros(n, dtype=wp.float64, device=device)
+    sums = wp.zeros(3, dtype=wp.float64, device=device)
+    never_done = wp.zeros(1, dtype=wp.int32, device=device)
+    a_half, scale = ppe._smoother()
+    expected = reference(count, pairs.index.numpy(), ppe.a.numpy(), ppe.diag.numpy(), v_host)
+    bandwidth = copy_bandwidth(device) if device.is_cuda else float("nan")
+    rows = 4 + 8 + 8 + 8  # count, diag, v at the row, y written
+    variants = {  # name: (launch, bytes streamed, relative tolerance of the product or None)
+        "matvec": (lambda: launch_blocks(_matvec, n, [pairs, ppe.a, ppe.diag, v, never_done, y, sums], device),
+                   8 * stored + (rows + 8) * n, 1e-12),
+        "smoother": (lambda: wp.launch(k_smoother, dim=n, inputs=[pairs, a_half, scale, ppe.diag, v, y], device=device),
+                     6 * stored + (rows + 8) * n, 1e-3),
+        "no gather": (lambda: wp.launch(k_no_gather, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, y], device=device),
+                      8 * stored + rows * n, None),
+        "gather only": (lambda: wp.launch(k_gather_only, dim=n, inputs=[pairs, v, y], device=device),
+                        4 * stored + (4 + 8 + 8) * n, None),
+        "float32 gather": (lambda: wp.launch(k_gather_float32, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, v32, y],
+                                             device=device), 8 * stored + (rows + 4) * n, 1e-6),
+    }
+    print(f"{label} at t = {simulation.time:.3f} s on {device} ({device.name}), warp {wp.__version__}: {n} rows, "
+          f"{stored} pairs ({stored / n:.1f} a row); copy bandwidth {bandwidth / 1e12:.3f} TB/s")
+    print("| sweep | us per launch | bytes (MB) | their floor (us) | ratio |")
+    print("| --- | --- | --- | --- | --- |")
+    for name, (launch, streamed, tolerance) in variants.items():
+        us = timed_graph(device, launch, repeat=20)
+        if tolerance is not None:
+            error = np.max(np.abs(y.numpy() - expected)) / np.max(np.abs(expected))
+            assert error < tolerance, f"{name}: relative error {error:.2e} over {tolerance:.0e}"
+        floor = 1e6 * streamed / bandwidth
+        timing = f"{us:.1f} | {streamed / 1e6:.1f} | {floor:.1f} | {us / floor:.2f}x" if device.is_cuda else \
+            f"- | {streamed / 1e6:.1f} | - | -"  # the CPU checks the products only
+        print(f"| {name} | {timing} |")
+
+
+if __name__ == "__main__":
+    main()
