@@ -24,6 +24,7 @@ import argparse
 import json
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -246,6 +247,25 @@ def scene_case(spec: str):
     name, _, rest = spec.partition(":")
     overrides = parse_overrides(rest.split(",")) if rest else {}
     return spec, lambda device: Simulation(load_scene(name, overrides), device=device)
+
+
+def case_at_time(description: str, at: float) -> tuple[argparse.ArgumentParser, Callable]:
+    """The arguments of the scripts that look at one case at one simulated time (``--device``, ``--case``,
+    ``--at``; the caller adds its own), and a function that builds the case from the parsed arguments and
+    advances it to ``--at`` seconds: (label, simulation)."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--device", default=default_device())
+    parser.add_argument("--case", default="kleefsman_3d_fine", help="SCENE or SCENE:key=value,... (as the harness)")
+    parser.add_argument("--at", type=float, default=at, help="simulated time to reach first (s)")
+
+    def reach(args) -> tuple[str, Simulation]:
+        label, build = scene_case(args.case)
+        simulation = build(args.device)
+        while simulation.time < args.at - 0.5 * simulation.dt:
+            simulation.advance()
+        wp.synchronize_device(simulation.device)
+        return label, simulation
+    return parser, reach
 
 
 def full_run(scene_name: str, device: str, out: Path, end_time: float | None, window, overrides: dict) -> dict:

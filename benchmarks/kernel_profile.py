@@ -19,7 +19,6 @@ reads), which graph capture and fewer, fused launches remove.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from collections import defaultdict
@@ -30,9 +29,7 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 
-from harness import grid_occupancy, scene_case  # noqa: E402
-
-from wisph.simulation import default_device  # noqa: E402
+from harness import case_at_time, grid_occupancy  # noqa: E402
 
 
 def wall_steps(simulation, steps: int) -> tuple[float, float]:
@@ -86,23 +83,16 @@ def level_table(multigrid, results) -> list[dict]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--device", default=default_device())
-    parser.add_argument("--case", default="kleefsman_3d_fine", help="SCENE or SCENE:key=value,... (as the harness)")
-    parser.add_argument("--at", type=float, default=0.5, help="simulated time to reach before profiling (s)")
+    parser, reach = case_at_time(__doc__.splitlines()[0], at=0.5)
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--top", type=int, default=40, help="rows of the kernel table")
     parser.add_argument("--out", help="write the profile as JSON here")
     args = parser.parse_args()
-    label, build = scene_case(args.case)
-    simulation = build(args.device)
+    start = time.perf_counter()
+    label, simulation = reach(args)
     device = simulation.device
     print(f"{label} on {device} ({device.name}), warp {wp.__version__}: {simulation.describe()}", flush=True)
-    start = time.perf_counter()
-    while simulation.time < args.at - 0.5 * simulation.dt:
-        simulation.advance()
-    wp.synchronize_device(device)
-    print(f"reached t = {simulation.time:.4f} s in {time.perf_counter() - start:.1f} s", flush=True)
+    print(f"reached t = {simulation.time:.4f} s in {time.perf_counter() - start:.1f} s (setup included)", flush=True)
     wall_ms, wall_iterations = wall_steps(simulation, args.steps)
     kernels, iterations, results = kernel_profile(simulation, args.steps)
     if not kernels:

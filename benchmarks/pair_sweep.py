@@ -22,19 +22,16 @@ rate they imply.
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 
 from grid_stencil import timed_graph  # noqa: E402
-from harness import copy_bandwidth, scene_case  # noqa: E402
+from harness import case_at_time, copy_bandwidth  # noqa: E402
 
 from wisph.neighbours import Pairs  # noqa: E402
 from wisph.ppe import _matvec, launch_blocks, smoother_row_product  # noqa: E402
-from wisph.simulation import default_device  # noqa: E402
 
 
 @wp.kernel
@@ -93,17 +90,9 @@ def reference(count, index, a, diag, v):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--device", default=default_device())
-    parser.add_argument("--case", default="kleefsman_3d_fine", help="SCENE or SCENE:key=value,... (as the harness)")
-    parser.add_argument("--at", type=float, default=0.5, help="simulated time to reach first (s)")
-    args = parser.parse_args()
-    label, build = scene_case(args.case)
-    simulation = build(args.device)
+    parser, reach = case_at_time(__doc__.splitlines()[0], at=0.5)
+    label, simulation = reach(parser.parse_args())
     device = simulation.device
-    while simulation.time < args.at - 0.5 * simulation.dt:
-        simulation.advance()
-    wp.synchronize_device(device)
     ppe = simulation.step.ppe
     pairs, n = ppe.pairs, ppe.neighbours.n
     count = pairs.count.numpy()
