@@ -1,0 +1,94 @@
+"""CPU model: how many 32-byte sectors the pair sweeps' gathers v[j] touch, for three orders of the rows.
+
+``pair_sweep.py`` times the gathers on the GPU; this counts, on the list of ``--case`` advanced to ``--at``
+seconds (built on any device, counted on the host), the traffic they cause in two cache models
+(benchmarks/RESULTS.md, session 33):
+
+- L1 requests: for each warp (32 consecutive rows) and slot k, the distinct sectors of its 32 gathers;
+- block traffic: for each block of 256 rows, the distinct sectors its rows gather over all slots (the L2 to
+  L1 traffic if L1 kept a block's working set).
+
+The orders are the list as the step builds it (particles sorted by linear cell), the same rows relabelled in
+Morton order of their cells, and the step's order with v gathered as float32 (8 values a sector, not 4). The
+index and couplings stream once whatever the order; their bytes are printed for scale.
+
+    python benchmarks/gather_sectors.py --device cpu --case kleefsman_3d --at 0.0
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+wp.config.log_level = wp.LOG_WARNING
+
+from harness import case_at_time  # noqa: E402
+
+SECTOR = 32  # bytes
+WARP = 32
+BLOCK = 256
+
+
+def slot_major(count: np.ndarray, index: np.ndarray) -> list[np.ndarray]:
+    """Slot k's neighbour of every row (-1 where the row has fewer than k + 1)."""
+    n = count.shape[0]
+    return [np.where(count > k, index[k * n:(k + 1) * n], -1) for k in range(int(count.max()))]
+
+
+def relabel(slots: list[np.ndarray], order: np.ndarray) -> list[np.ndarray]:
+    """The same list with row order[r] renamed r (rows and neighbour indices both)."""
+    new_name = np.empty_like(order)
+    new_name[order] = np.arange(order.shape[0])
+    return [np.where(s[order] >= 0, new_name[np.maximum(s[order], 0)], -1) for s in slots]
+
+
+def morton(cells: np.ndarray) -> np.ndarray:
+    """Interleaved bits of non-negative integer cell coordinates (n, 3), 10 bits each."""
+    key = np.zeros(cells.shape[0], dtype=np.int64)
+    for bit in range(10):
+        for axis in range(3):
+            key |= ((cells[:, axis] >> bit) & 1).astype(np.int64) << (3 * bit + axis)
+    return key
+
+
+def sectors(slots: list[np.ndarray], value_bytes: int) -> tuple[int, int]:
+    """(L1 sector requests, block sectors) of the gathers, as counts of sectors."""
+    n = slots[0].shape[0]
+    per_sector = SECTOR // value_bytes
+    requests = 0
+    group = np.arange(n)
+    for s in slots:
+        live = s >= 0
+        requests += np.unique(np.stack([group[live] // WARP, s[live] // per_sector])[:, :], axis=1).shape[1]
+    block = np.concatenate([group[s >= 0] // BLOCK for s in slots])
+    sector = np.concatenate([s[s >= 0] // per_sector for s in slots])
+    return requests, np.unique(block * (n // per_sector + 1) + sector).shape[0]
+
+
+def main() -> None:
+    parser, reach = case_at_time(__doc__.splitlines()[0], at=0.0)
+    label, simulation = reach(parser.parse_args())
+    ppe = simulation.step.ppe
+    count, index = ppe.pairs.count.numpy(), ppe.pairs.index.numpy()
+    x = simulation.particles.x.numpy()[:count.shape[0]]
+    radius = float(simulation.step.kernel.radius)
+    stored = int(count.sum())
+    slots = slot_major(count, index)
+    cells = np.floor((x - x.min(axis=0)) / radius).astype(np.int64)
+    orders = {
+        "step (linear cells), float64 v": (slots, 8),
+        "Morton cells, float64 v": (relabel(slots, np.argsort(morton(cells), kind="stable")), 8),
+        "step (linear cells), float32 v": (slots, 4),
+    }
+    print(f"{label} at t = {simulation.time:.3f} s: {count.shape[0]} rows, {stored} pairs ({stored / count.shape[0]:.1f} "
+          f"a row); index and float32 couplings stream {8 * stored / 1e6:.1f} MB")
+    print("| order | L1 requests (MB) | sectors a pair | block traffic (MB) | sectors a pair |")
+    print("| --- | --- | --- | --- | --- |")
+    for name, (list_, value_bytes) in orders.items():
+        requests, block = sectors(list_, value_bytes)
+        print(f"| {name} | {requests * SECTOR / 1e6:.1f} | {requests / stored:.3f} | {block * SECTOR / 1e6:.1f} | "
+              f"{block / stored:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
