@@ -12,7 +12,7 @@ The orders are the list as the step builds it (particles sorted by linear cell),
 Morton order of their cells, and the step's order with v gathered as float32 (8 values a sector, not 4). The
 index and couplings stream once whatever the order; their bytes are printed for scale.
 
-    python benchmarks/gather_sectors.py --device cpu --case kleefsman_3d --at 0.0
+    python benchmarks/gather_sectors.py --device cpu --case kleefsman_3d --at 0.001   # one step: the list in step order
 """
 
 from __future__ import annotations
@@ -43,9 +43,9 @@ def relabel(slots: list[np.ndarray], order: np.ndarray) -> list[np.ndarray]:
 
 
 def morton(cells: np.ndarray) -> np.ndarray:
-    """Interleaved bits of non-negative integer cell coordinates (n, 3), 10 bits each."""
+    """Interleaved bits of non-negative integer cell coordinates (n, 3), 21 bits each (63 in all)."""
     key = np.zeros(cells.shape[0], dtype=np.int64)
-    for bit in range(10):
+    for bit in range(21):
         for axis in range(3):
             key |= ((cells[:, axis] >> bit) & 1).astype(np.int64) << (3 * bit + axis)
     return key
@@ -55,18 +55,16 @@ def sectors(slots: list[np.ndarray], value_bytes: int) -> tuple[int, int]:
     """(L1 sector requests, block sectors) of the gathers, as counts of sectors."""
     n = slots[0].shape[0]
     per_sector = SECTOR // value_bytes
-    requests = 0
-    group = np.arange(n)
-    for s in slots:
-        live = s >= 0
-        requests += np.unique(np.stack([group[live] // WARP, s[live] // per_sector])[:, :], axis=1).shape[1]
-    block = np.concatenate([group[s >= 0] // BLOCK for s in slots])
-    sector = np.concatenate([s[s >= 0] // per_sector for s in slots])
-    return requests, np.unique(block * (n // per_sector + 1) + sector).shape[0]
+    rows, span = np.arange(n), n // per_sector + 1  # span: more than the largest sector number
+
+    def distinct(group_size: int, slot_list: list[np.ndarray]) -> int:
+        keys = [rows[s >= 0] // group_size * span + s[s >= 0] // per_sector for s in slot_list]
+        return np.unique(np.concatenate(keys)).shape[0]
+    return sum(distinct(WARP, [s]) for s in slots), distinct(BLOCK, slots)
 
 
 def main() -> None:
-    parser, reach = case_at_time(__doc__.splitlines()[0], at=0.0)
+    parser, reach = case_at_time(__doc__.splitlines()[0], at=0.001)
     label, simulation = reach(parser.parse_args())
     ppe = simulation.step.ppe
     count, index = ppe.pairs.count.numpy(), ppe.pairs.index.numpy()
