@@ -68,7 +68,7 @@ def main() -> None:
     label, simulation = reach(parser.parse_args())
     ppe = simulation.step.ppe
     count, index = ppe.pairs.count.numpy(), ppe.pairs.index.numpy()
-    x = simulation.particles.x.numpy()[:count.shape[0]]
+    x = simulation.particles.x.numpy()  # one row a particle
     radius = float(simulation.step.kernel.radius)
     stored = int(count.sum())
     slots = slot_major(count, index)
