@@ -35,11 +35,16 @@ def slot_major(count: np.ndarray, index: np.ndarray) -> list[np.ndarray]:
     return [np.where(count > k, index[k * n:(k + 1) * n], -1) for k in range(int(count.max()))]
 
 
-def relabel(slots: list[np.ndarray], order: np.ndarray) -> list[np.ndarray]:
-    """The same list with row order[r] renamed r (rows and neighbour indices both)."""
+def relabel(count: np.ndarray, index: np.ndarray, order: np.ndarray, *values: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The slot-major list (count, index and any per-slot ``values``) with row order[r] renamed r: rows,
+    neighbour indices and slots alike."""
+    n = count.shape[0]
     new_name = np.empty_like(order)
-    new_name[order] = np.arange(order.shape[0])
-    return [np.where(s[order] >= 0, new_name[np.maximum(s[order], 0)], -1) for s in slots]
+    new_name[order] = np.arange(n)
+
+    def columns(flat: np.ndarray) -> np.ndarray:  # slot k * n + i, with row i taken from order[i]
+        return flat.reshape(-1, n)[:, order].ravel()
+    return (count[order], new_name[columns(index)], *(columns(value) for value in values))
 
 
 def morton(cells: np.ndarray) -> np.ndarray:
@@ -49,6 +54,13 @@ def morton(cells: np.ndarray) -> np.ndarray:
         for axis in range(3):
             key |= ((cells[:, axis] >> bit) & 1).astype(np.int64) << (3 * bit + axis)
     return key
+
+
+def morton_order(simulation) -> np.ndarray:
+    """The particles (the rows of the PPE's list) in Morton order of their cells, one kernel radius wide."""
+    x = simulation.particles.x.numpy()
+    cells = np.floor((x - x.min(axis=0)) / float(simulation.step.kernel.radius)).astype(np.int64)
+    return np.argsort(morton(cells), kind="stable")
 
 
 def sectors(slots: list[np.ndarray], value_bytes: int) -> tuple[int, int]:
@@ -68,14 +80,11 @@ def main() -> None:
     label, simulation = reach(parser.parse_args())
     ppe = simulation.step.ppe
     count, index = ppe.pairs.count.numpy(), ppe.pairs.index.numpy()
-    x = simulation.particles.x.numpy()  # one row a particle
-    radius = float(simulation.step.kernel.radius)
     stored = int(count.sum())
     slots = slot_major(count, index)
-    cells = np.floor((x - x.min(axis=0)) / radius).astype(np.int64)
     orders = {
         "step (linear cells), float64 v": (slots, 8),
-        "Morton cells, float64 v": (relabel(slots, np.argsort(morton(cells), kind="stable")), 8),
+        "Morton cells, float64 v": (slot_major(*relabel(count, index, morton_order(simulation))), 8),
         "step (linear cells), float32 v": (slots, 4),
     }
     print(f"{label} at t = {simulation.time:.3f} s: {count.shape[0]} rows, {stored} pairs ({stored / count.shape[0]:.1f} "

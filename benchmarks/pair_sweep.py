@@ -3,15 +3,17 @@
 Each PCG iteration sweeps the pairs three times (``wisph.ppe._matvec``, and the multigrid's fine restriction and
 post-smoothing, by ``smoother_row_product``); on the H100 they take about 2x the bytes they stream at the
 copy bandwidth. This times, on the list of ``--case`` advanced to ``--at`` seconds, the product y = K v written
-five ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_graph``):
+six ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_graph``):
 
 - ``matvec``: the library's ``_matvec`` (float32 couplings, float64 v, with its block sum of v . Kv);
 - ``smoother``: the library's ``smoother_row_product`` (float16 couplings);
 - ``no gather``: the same loads of count, index and coupling, but v read at the row, not at the neighbour;
 - ``gather only``: the neighbours' v summed without couplings (index and v[j] only);
-- ``float32 gather``: the float32 couplings with v gathered from a float32 copy.
+- ``float32 gather``: the float32 couplings with v gathered from a float32 copy;
+- ``matvec, Morton rows``: the library's ``_matvec`` on the same list with its rows relabelled in Morton order
+  of their cells (``gather_sectors.morton_order``), whose gathers touch 17 % fewer sectors a warp.
 
-The first two and the last are products and are checked against numpy (float64; float16 couplings to 1e-3,
+The first two and the last two are products and are checked against numpy (float64; float16 couplings to 1e-3,
 float32 v to 1e-6 relative); the middle two are cost components, not products, and have no reference. Each line
 gives the bytes the kernel must stream with perfect caching (the gathered v[j] counted once per row), and the
 rate they imply.
@@ -27,6 +29,7 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 
+from gather_sectors import morton_order, relabel  # noqa: E402
 from grid_stencil import timed_graph  # noqa: E402
 from harness import case_at_time, copy_bandwidth  # noqa: E402
 
@@ -105,29 +108,41 @@ def main() -> None:
     sums = wp.zeros(3, dtype=wp.float64, device=device)
     never_done = wp.zeros(1, dtype=wp.int32, device=device)
     a_half, scale = ppe._smoother()
-    expected = reference(count, pairs.index.numpy(), ppe.a.numpy(), ppe.diag.numpy(), v_host)
+    index, a, diag = pairs.index.numpy(), ppe.a.numpy(), ppe.diag.numpy()
+    expected = reference(count, index, a, diag, v_host)
+    order = morton_order(simulation)
+    morton_count, morton_index, morton_a = relabel(count, index, order, a)
+    morton = Pairs()  # the Morton list: its own count and index (the weights are not read by the product)
+    morton.count = wp.array(morton_count, dtype=wp.int32, device=device)
+    morton.index = wp.array(morton_index, dtype=wp.int32, device=device)
+    morton.w, morton.dwdr_over_r = pairs.w, pairs.dwdr_over_r
+    morton_inputs = [morton, wp.array(morton_a, dtype=wp.float32, device=device),
+                     wp.array(diag[order], dtype=wp.float64, device=device),
+                     wp.array(v_host[order], dtype=wp.float64, device=device), never_done, y, sums]
     bandwidth = copy_bandwidth(device) if device.is_cuda else float("nan")
     rows = 4 + 8 + 8 + 8  # count, diag, v at the row, y written
-    variants = {  # name: (launch, bytes streamed, relative tolerance of the product or None)
+    variants = {  # name: (launch, bytes streamed, relative tolerance of the product or None, its reference)
         "matvec": (lambda: launch_blocks(_matvec, n, [pairs, ppe.a, ppe.diag, v, never_done, y, sums], device),
-                   8 * stored + (rows + 8) * n, 1e-12),
+                   8 * stored + (rows + 8) * n, 1e-12, expected),
         "smoother": (lambda: wp.launch(k_smoother, dim=n, inputs=[pairs, a_half, scale, ppe.diag, v, y], device=device),
-                     6 * stored + (rows + 8) * n, 1e-3),
+                     6 * stored + (rows + 8) * n, 1e-3, expected),
         "no gather": (lambda: wp.launch(k_no_gather, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, y], device=device),
-                      8 * stored + rows * n, None),
+                      8 * stored + rows * n, None, None),
         "gather only": (lambda: wp.launch(k_gather_only, dim=n, inputs=[pairs, v, y], device=device),
-                        4 * stored + (4 + 8 + 8) * n, None),
+                        4 * stored + (4 + 8 + 8) * n, None, None),
         "float32 gather": (lambda: wp.launch(k_gather_float32, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, v32, y],
-                                             device=device), 8 * stored + (rows + 4) * n, 1e-6),
+                                             device=device), 8 * stored + (rows + 4) * n, 1e-6, expected),
+        "matvec, Morton rows": (lambda: launch_blocks(_matvec, n, morton_inputs, device),
+                                8 * stored + (rows + 8) * n, 1e-12, expected[order]),
     }
     print(f"{label} at t = {simulation.time:.3f} s on {device} ({device.name}), warp {wp.__version__}: {n} rows, "
           f"{stored} pairs ({stored / n:.1f} a row); copy bandwidth {bandwidth / 1e12:.3f} TB/s")
     print("| sweep | us per launch | bytes (MB) | their floor (us) | ratio |")
     print("| --- | --- | --- | --- | --- |")
-    for name, (launch, streamed, tolerance) in variants.items():
+    for name, (launch, streamed, tolerance, product) in variants.items():
         us = timed_graph(device, launch, repeat=20)
         if tolerance is not None:
-            error = np.max(np.abs(y.numpy() - expected)) / np.max(np.abs(expected))
+            error = np.max(np.abs(y.numpy() - product)) / np.max(np.abs(product))
             assert error < tolerance, f"{name}: relative error {error:.2e} over {tolerance:.0e}"
         floor = 1e6 * streamed / bandwidth
         timing = f"{us:.1f} | {streamed / 1e6:.1f} | {floor:.1f} | {us / floor:.2f}x" if device.is_cuda else \
