@@ -9,7 +9,7 @@ seven ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_g
 - ``matvec, lean launch``: the same kernel compiled without Warp's grid-stride loop (``grid_stride=False``),
   which on sm_90 takes it from 40 registers to 32, and a multiprocessor from 6 resident blocks of 256 to 8;
 - ``smoother``: the library's ``smoother_row_product`` (float16 couplings);
-- ``no gather``: the same loads of count, index and coupling, but v read at the row, not at the neighbour;
+- ``no gather``: the loads of ``matvec``'s count, index and coupling, but v read at the row, not at the neighbour;
 - ``gather only``: the neighbours' v summed without couplings (index and v[j] only);
 - ``float32 gather``: the float32 couplings with v gathered from a float32 copy;
 - ``matvec, Morton rows``: the library's ``_matvec`` on the same list with its rows relabelled in Morton order
@@ -126,11 +126,12 @@ def main() -> None:
                      wp.array(v_host[order], dtype=wp.float64, device=device), never_done, y, sums]
     bandwidth = copy_bandwidth(device) if device.is_cuda else float("nan")
     rows = 4 + 8 + 8 + 8  # count, diag, v at the row, y written
+    product_bytes = 8 * stored + (rows + 8) * n  # the float32 products: index and coupling a pair, v gathered
+    matvec_inputs = [pairs, ppe.a, ppe.diag, v, never_done, y, sums]
     variants = {  # name: (launch, bytes streamed, relative tolerance of the product or None, its reference)
-        "matvec": (lambda: launch_blocks(_matvec, n, [pairs, ppe.a, ppe.diag, v, never_done, y, sums], device),
-                   8 * stored + (rows + 8) * n, 1e-12, expected),
-        "matvec, lean launch": (lambda: launch_blocks(matvec_lean, n, [pairs, ppe.a, ppe.diag, v, never_done, y, sums],
-                                                      device), 8 * stored + (rows + 8) * n, 1e-12, expected),
+        "matvec": (lambda: launch_blocks(_matvec, n, matvec_inputs, device), product_bytes, 1e-12, expected),
+        "matvec, lean launch": (lambda: launch_blocks(matvec_lean, n, matvec_inputs, device), product_bytes, 1e-12,
+                                expected),
         "smoother": (lambda: wp.launch(k_smoother, dim=n, inputs=[pairs, a_half, scale, ppe.diag, v, y], device=device),
                      6 * stored + (rows + 8) * n, 1e-3, expected),
         "no gather": (lambda: wp.launch(k_no_gather, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, y], device=device),
@@ -139,8 +140,8 @@ def main() -> None:
                         4 * stored + (4 + 8 + 8) * n, None, None),
         "float32 gather": (lambda: wp.launch(k_gather_float32, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, v32, y],
                                              device=device), 8 * stored + (rows + 4) * n, 1e-6, expected),
-        "matvec, Morton rows": (lambda: launch_blocks(_matvec, n, morton_inputs, device),
-                                8 * stored + (rows + 8) * n, 1e-12, expected[order]),
+        "matvec, Morton rows": (lambda: launch_blocks(_matvec, n, morton_inputs, device), product_bytes, 1e-12,
+                                expected[order]),
     }
     print(f"{label} at t = {simulation.time:.3f} s on {device} ({device.name}), warp {wp.__version__}: {n} rows, "
           f"{stored} pairs ({stored / n:.1f} a row); copy bandwidth {bandwidth / 1e12:.3f} TB/s")
