@@ -26,6 +26,7 @@ wp.config.log_level = wp.LOG_WARNING
 
 _REGISTERS, _FRAME = 0x2F, 0x11  # the .nv.info attributes read
 _SVAL = 0x04  # an attribute with a size and a value (symbol index, value)
+_NVAL = 0x01  # an attribute with no value: 2 bytes (every other form without a size: 4)
 
 
 def _sections(data: bytes) -> tuple[dict, list[str]]:
@@ -55,7 +56,7 @@ def kernel_resources(cubin: Path) -> dict[str, dict[str, int]]:
     while at < end:
         form, attribute = data[at], data[at + 1]
         if form != _SVAL:
-            at += 4 if form != 0x01 else 2
+            at += 2 if form == _NVAL else 4
             continue
         (length,) = struct.unpack_from("<H", data, at + 2)
         if attribute in (_REGISTERS, _FRAME):
