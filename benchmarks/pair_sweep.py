@@ -3,11 +3,11 @@
 Each PCG iteration sweeps the pairs three times (``wisph.ppe._matvec``, and the multigrid's fine restriction and
 post-smoothing, by ``smoother_row_product``); on the H100 they take about 2x the bytes they stream at the
 copy bandwidth. This times, on the list of ``--case`` advanced to ``--at`` seconds, the product y = K v written
-seven ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_graph``):
+six ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_graph``):
 
-- ``matvec``: the library's ``_matvec`` (float32 couplings, float64 v, with its block sum of v . Kv);
-- ``matvec, lean launch``: the same kernel compiled without Warp's grid-stride loop (``grid_stride=False``),
-  which on sm_90 takes it from 40 registers to 32, and a multiprocessor from 6 resident blocks of 256 to 8;
+- ``matvec``: the library's ``_matvec`` (float32 couplings, float64 v, with its block sum of v . Kv), compiled
+  like all of ``wisph.ppe`` without Warp's grid-stride loop (the lean launch); the kernels below keep Warp's
+  default launch, as the numbers recorded before session 37 had them;
 - ``smoother``: the library's ``smoother_row_product`` (float16 couplings);
 - ``no gather``: the loads of ``matvec``'s count, index and coupling, but v read at the row, not at the neighbour;
 - ``gather only``: the neighbours' v summed without couplings (index and v[j] only);
@@ -15,7 +15,7 @@ seven ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_g
 - ``matvec, Morton rows``: the library's ``_matvec`` on the same list with its rows relabelled in Morton order
   of their cells (``gather_sectors.morton_order``), whose gathers touch 17 % fewer sectors a warp.
 
-The first three and the last two are products and are checked against numpy (float64; float16 couplings to 1e-3,
+The first two and the last two are products and are checked against numpy (float64; float16 couplings to 1e-3,
 float32 v to 1e-6 relative); the middle two are cost components, not products, and have no reference. Each line
 gives the bytes the kernel must stream with perfect caching (the gathered v[j] counted once per row), and the
 rate they imply.
@@ -37,9 +37,6 @@ from harness import case_at_time, copy_bandwidth  # noqa: E402
 
 from wisph.neighbours import Pairs  # noqa: E402
 from wisph.ppe import _matvec, launch_blocks, smoother_row_product  # noqa: E402
-
-
-matvec_lean = wp.kernel(_matvec.func, grid_stride=False, module="unique")
 
 
 @wp.kernel
@@ -130,8 +127,6 @@ def main() -> None:
     matvec_inputs = [pairs, ppe.a, ppe.diag, v, never_done, y, sums]
     variants = {  # name: (launch, bytes streamed, relative tolerance of the product or None, its reference)
         "matvec": (lambda: launch_blocks(_matvec, n, matvec_inputs, device), product_bytes, 1e-12, expected),
-        "matvec, lean launch": (lambda: launch_blocks(matvec_lean, n, matvec_inputs, device), product_bytes, 1e-12,
-                                expected),
         "smoother": (lambda: wp.launch(k_smoother, dim=n, inputs=[pairs, a_half, scale, ppe.diag, v, y], device=device),
                      6 * stored + (rows + 8) * n, 1e-3, expected),
         "no gather": (lambda: wp.launch(k_no_gather, dim=n, inputs=[pairs, ppe.a, ppe.diag, v, y], device=device),

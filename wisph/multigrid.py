@@ -362,7 +362,7 @@ def _cycle_matrices(fine: Level, width: int):
 
 # ---- the V-cycle ------------------------------------------------------------------------------------------
 
-@wp.kernel
+@wp.kernel(grid_stride=False)  # the lean launch, as in wisph.ppe: 96 -> 82 us on an H200 (RESULTS, session 37)
 def _fine_restrict(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp.float64,
                    diag: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64), jacobi: wp.array(dtype=wp.float64),
                    omega: wp.float64, aggregate: wp.array(dtype=wp.int32), coarse: Level):
@@ -373,7 +373,7 @@ def _fine_restrict(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp.f
         wp.atomic_add(coarse.r, I, r[i] - omega * smoother_row_product(pairs, i, a_half, scale, diag, jacobi))
 
 
-@wp.kernel
+@wp.kernel(grid_stride=False)  # the lean launch, as in wisph.ppe: 12.3 -> 11.7 us on an H200
 def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: int, weight: wp.float64,
                   jacobi: wp.array(dtype=wp.float64), omega: wp.float64, correction: wp.float64, clear: int,
                   w: wp.array(dtype=wp.float64)):
@@ -392,7 +392,7 @@ def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: in
             coarse.r[I] = wp.float64(0.0)
 
 
-@wp.kernel
+@wp.kernel  # keeps the grid-stride loop: without it this sweep took 106 us, not 102, on an H200 (RESULTS, session 37)
 def _fine_postsmooth(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp.float64,
                      diag: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64),
                      w: wp.array(dtype=wp.float64), omega: wp.float64, done: wp.array(dtype=wp.int32),
