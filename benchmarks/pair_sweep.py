@@ -6,8 +6,8 @@ copy bandwidth. This times, on the list of ``--case`` advanced to ``--at`` secon
 six ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_graph``):
 
 - ``matvec``: the library's ``_matvec`` (float32 couplings, float64 v, with its block sum of v . Kv), compiled
-  like all of ``wisph.ppe`` without Warp's grid-stride loop (the lean launch); the kernels below keep Warp's
-  default launch, as the numbers recorded before session 37 had them;
+  like all of ``wisph.ppe`` without Warp's grid-stride loop (the lean launch; before session 37 it had the loop,
+  and took 4 % longer on an H200). The four kernels written here keep Warp's default launch;
 - ``smoother``: the library's ``smoother_row_product`` (float16 couplings);
 - ``no gather``: the loads of ``matvec``'s count, index and coupling, but v read at the row, not at the neighbour;
 - ``gather only``: the neighbours' v summed without couplings (index and v[j] only);

@@ -41,9 +41,9 @@ if TYPE_CHECKING:
 # Every kernel here walks the particles' rows, a launch of n threads or of n / TILE blocks, so none needs Warp's
 # grid-stride loop. Without it (the lean launch) _matvec and _residual_start compile to 32 registers instead of 40
 # and 48 on sm_90, so a multiprocessor keeps 8 of its 256-thread blocks resident instead of 6 and 5: on an H200 at
-# 0.92 M particles _matvec went from 111.3 to 106.7 us (benchmarks/RESULTS.md, session 37). A lean kernel returns
-# early on threads past the launch's size, which would break a block's tile sum, but launch_blocks launches whole
-# blocks of TILE, so none does.
+# 0.92 M particles _matvec went from 111.3 to 106.7 us a launch, while _residual_start (once a solve) went from
+# about 120 to 130 us (benchmarks/RESULTS.md, session 37). A lean kernel returns early on threads past the launch's
+# size, which would break a block's tile sum, but launch_blocks launches whole blocks of TILE, so none does.
 wp.set_module_options({"enable_backward": False, "default_grid_stride": False})
 
 
