@@ -39,10 +39,10 @@ if TYPE_CHECKING:
     from .multigrid import Multigrid
 
 # Every kernel here walks the particles' rows, a launch of n threads or of n / TILE blocks, so none needs Warp's
-# grid-stride loop. Without it (the lean launch) _matvec and _residual_start compile to 32 registers instead of 40
-# and 48 on sm_90, so a multiprocessor keeps 8 of its 256-thread blocks resident instead of 6 and 5: on an H200 at
-# 0.92 M particles _matvec went from 111.3 to 106.7 us a launch, while _residual_start (once a solve) went from
-# about 120 to 130 us (benchmarks/RESULTS.md, session 37). A lean kernel returns early on threads past the launch's
+# grid-stride loop. Without it (the lean launch) _matvec compiles to 32 registers instead of 40 on sm_90, so a
+# multiprocessor keeps 8 of its 256-thread blocks resident instead of 6: on an H200 at 0.92 M particles it went from
+# 111.3 to 106.7 us a launch (benchmarks/RESULTS.md, session 37). _residual_start keeps the loop: lean, it took
+# 129-130 us a launch against 116-118 with it (session 38). A lean kernel returns early on threads past the launch's
 # size, which would break a block's tile sum, but launch_blocks launches whole blocks of TILE, so none does.
 wp.set_module_options({"enable_backward": False, "default_grid_stride": False})
 
@@ -184,7 +184,7 @@ def _record(commands: list):
     return launch
 
 
-@wp.kernel
+@wp.kernel(grid_stride=True)  # 129-130 -> 116-118 us on an H200 (RESULTS, session 38)
 def _residual_start(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
                     inv_diag: wp.array(dtype=wp.float64), rhs: wp.array(dtype=wp.float64), x: wp.array(dtype=wp.float64),
                     row_type: wp.array(dtype=wp.int32), dots: int, r: wp.array(dtype=wp.float64),
