@@ -25,8 +25,9 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 
 _REGISTERS, _FRAME = 0x2F, 0x11  # the .nv.info attributes read
-_SVAL = 0x04  # an attribute with a size and a value (symbol index, value)
-_NVAL = 0x01  # an attribute with no value: 2 bytes (every other form without a size: 4)
+# Every .nv.info entry opens with 4 bytes: its form, its attribute and two bytes that hold a value (forms 0x02 and
+# 0x03), nothing (0x01) or, for the form below, the size of the data that follows (here a symbol index and a value).
+_SVAL = 0x04
 
 
 def _sections(data: bytes) -> tuple[dict, list[str]]:
@@ -54,18 +55,19 @@ def kernel_resources(cubin: Path) -> dict[str, dict[str, int]]:
     at, end = info[4], info[4] + info[5]
     found: dict[str, dict[str, int]] = {}
     while at < end:
-        form, attribute = data[at], data[at + 1]
+        form, attribute, size = struct.unpack_from("<BBH", data, at)
+        at += 4
         if form != _SVAL:
-            at += 2 if form == _NVAL else 4
             continue
-        (length,) = struct.unpack_from("<H", data, at + 2)
         if attribute in (_REGISTERS, _FRAME):
-            symbol, value = struct.unpack_from("<II", data, at + 4)
+            symbol, value = struct.unpack_from("<II", data, at)
             name = symbols[symbol]
             if name.endswith("_cuda_kernel_forward"):
                 kernel = re.sub(r"_[0-9a-f]{8}_cuda_kernel_forward$", "", name)
                 found.setdefault(kernel, {})["registers" if attribute == _REGISTERS else "frame"] = value
-        at += 4 + length
+        at += size
+    if at != end:
+        raise ValueError(f"{cubin}: .nv.info entries end at byte {at}, not at the section's end {end}")
     return found
 
 
