@@ -176,8 +176,7 @@ def coarsest_solve_time(device, cells, listed, lanes):
     solve = rng.standard_normal(cells * cells)
     solve_array = f(solve)
     lanes = lanes if device.is_cuda else 1
-    us = timed_graph(device, lambda: wp.launch(_coarsest_solve, dim=[cells, lanes], inputs=[solve_array, level,
-                                                                                   wp.float64(1.0), 0],
+    us = timed_graph(device, lambda: wp.launch(_coarsest_solve, dim=[cells, lanes], inputs=[solve_array, level],
                                                block_dim=lanes, device=device))
     matrix = solve.reshape(cells, cells)[rows][:, :listed]
     assert np.allclose(level.y.numpy()[rows], matrix @ r[rows], rtol=1e-12, atol=1e-12), lanes

@@ -3,8 +3,8 @@
 For each case it prints one row: particles, ms per step (median), PPE iterations per step, ms per PPE
 iteration and that iteration's memory floor, neighbour-build ms, GPU memory in use, particle-steps per
 second. The floor is the bytes one PCG iteration's kernels must move with perfect caching (each array read or
-written once per kernel: index and coefficient per stored pair, the vectors per row, the grids' stencils per
-listed cell; see ``iteration_bytes``) divided by the device-to-device copy bandwidth measured here.
+written once per kernel: 8 bytes per stored pair for index and coefficient, 132 bytes per row for the
+vectors; see ``iteration_bytes``) divided by the device-to-device copy bandwidth measured here.
 
 It also checks the fast path against the simple one on the same state: the PPE is solved from the same warm
 start with the captured graph loop and with the host-checked loop, and the pressure difference is printed.
@@ -75,11 +75,9 @@ def iteration_bytes(simulation: Simulation) -> int:
     CG (wisph.ppe: _matvec with p.Ap, _step_solution, _finish_iteration, _step_direction): per stored pair an
     int32 index and a float32 coefficient; per row the count (4), direction gather, diag and product (24), x, r,
     p, Ap, inv_diag read and x, r, z written (64), z, p read and p written (24); with Jacobi r.z and r.r come
-    from values already read. The multigrid cycle (wisph.multigrid) adds one more sweep over the pairs (the
-    restriction residual) with an int32 index and a float16 coupling per pair, and 40 bytes per row for its
-    vectors (count, aggregate, r, D^-1 r, diag; t written); the post-smoothing, which also sums r.z and r.r,
-    reads each row's couplings to the first grid (an int32 per slot of that grid's stencil) and 44 bytes of
-    vectors (aggregate, diag, inv_diag, r, t; z written); for each of its grid cycles, on every grid but the
+    from values already read. The multigrid cycle (wisph.multigrid) adds two more sweeps over the pairs
+    (restriction residual and post-smoothing, which also sums r.z and r.r) with an int32 index and a float16
+    coupling per pair and 96 bytes per row for its vectors; for each of its grid cycles, on every grid but the
     coarsest, as the kernels read and write (8 bytes a value) in the listed cells, those that hold a row (the
     kernels walk the grid's list; empty cells are not touched): the restriction's list entry (4), stencil of
     K D^-1, r, t and the coarse r (24), the post-smoothing's list entry (4), couplings K P, inverse diagonal, r
@@ -93,7 +91,7 @@ def iteration_bytes(simulation: Simulation) -> int:
     total = 8 * pairs + (4 + 24 + 64 + 24) * n
     multigrid = simulation.step.ppe.multigrid
     if multigrid is not None:
-        total += 6 * pairs + (40 + 44 + 4 * multigrid.stencils[0]) * n
+        total += 2 * 6 * pairs + 96 * n
         occupancy = grid_occupancy(multigrid)
         grids = multigrid.levels[:-1]  # restricted and smoothed
         for level, stencil, (_, rows) in zip(grids, multigrid.stencils, occupancy):

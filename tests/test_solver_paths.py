@@ -227,7 +227,7 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
     assert np.abs(solve - block).max() <= 1e-10 * np.abs(x).max()
     r = rng.standard_normal(cells)
     level.r.assign(r)
-    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level, wp.float64(1.0), 0], block_dim=1,
+    wp.launch(_coarsest_solve, dim=[cells, 1], inputs=[multigrid._solve, level], block_dim=1,
               device=run.device)
     expected = x @ (r * occupied)
     assert np.allclose(level.y.numpy(), expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())

@@ -38,16 +38,6 @@ the first grid's cells are empty, and a launch over all of them took about twice
 lists halve the first grid's post-smoothing (24.3 to 12.3 us) and take 0.7 ms (7 %) off a step of
 kleefsman_3d_fine in the impact phase (benchmarks/RESULTS.md, session 17).
 
-The particles' cycle takes the same shortcut, so that it sweeps their pairs once, not twice: the restriction
-keeps t = K~ x for the pre-smoothed x = omega D^-1 r, and the post-smoothing forms K~ (x + c P y) as t + c
-(K~ P) y from each particle's couplings to the first grid's cells around its own (Multigrid.couplings: the
-(2R + 1)^d slots of that grid's stencil, 27 at d0 = 0.01 m against its 26.5 pairs a row, built with the
-Galerkin product once per step). The couplings are the float16 smoothing couplings summed by the neighbour's
-aggregate in units of 2^-24, whole numbers that int32 holds exactly, so the post-smoothing applies the same
-K~ P as the restriction's sweep does (its transpose) and M stays symmetric to float64 round-off. Their slots
-are read with addresses from arithmetic, not from a gathered index: the sweep over the pairs gathered an
-index, then the value it points to, for every pair.
-
 M is symmetric and positive definite, so CG applies:
 
 - Each piece is a fixed linear map and each cycle is symmetric, so M is symmetric.
@@ -83,7 +73,7 @@ Why these choices:
   contract, which bounds the allowed range.
 - The grid cycles are where the rest of the error lies: with the first grid solved exactly, CG needs 8
   iterations on the case below instead of 16. Each cycle is one pass over the grids, cheap in bytes next to the
-  particles' passes of an iteration (a grid cell stands for 2^d particles). At d0 = 0.01 m (the first
+  particles' three passes of an iteration (a grid cell stands for 2^d particles). At d0 = 0.01 m (the first
   three steps of kleefsman_3d_fine, on the CPU) 2, 3, 4 and 6 cycles take 14.0, 10.3, 9.0 and 8.3 iterations
   per step; three is the default, past which a cycle saves less than it costs.
 - Chebyshev on the coarsest grid reduces its smoothest error far faster than Jacobi for the same number of
@@ -117,7 +107,6 @@ from run to run (see the README on reproducibility).
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import warp as wp
@@ -194,12 +183,11 @@ def _stencil_size(reach: wp.vec3i) -> int:
 
 
 @wp.func
-def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=Any), row: int, rows: int, cell: int,
+def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=wp.float64), cell: int,
                  v: wp.array(dtype=wp.float64), columns: int, column: int) -> wp.float64:
-    """sum_s off[s, row] V[cell + offset(s), column] for V stored as [cell * columns + column] (a vector: 1
-    column), the coefficients slot-major as in Level.off, ``rows`` apart (a grid's stencil without its centre:
-    row = cell, rows = its cell count; a particle's couplings to the first grid, Multigrid.couplings: row = the
-    particle, rows = their count)."""
+    """sum_s off[s, cell] V[cell + offset(s), column] for V stored as [cell * columns + column] (a vector: 1
+    column): a stencil without its centre, with the slot-major layout of Level.off."""
+    cells = dims[0] * dims[1] * dims[2]
     c = _coords(cell, dims)
     s = wp.float64(0.0)
     if reach[0] == 1 and reach[1] == 1 and reach[2] == 1:
@@ -213,13 +201,13 @@ def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=Any), row:
                 iy = (ix + wp.clamp(c[1] + dy - 1, 0, hi[1])) * dims[2]
                 for dz in range(3):
                     neighbour = iy + wp.clamp(c[2] + dz - 1, 0, hi[2])
-                    s += wp.float64(off[((dx * 3 + dy) * 3 + dz) * rows + row]) * v[neighbour * columns + column]
+                    s += off[((dx * 3 + dy) * 3 + dz) * cells + cell] * v[neighbour * columns + column]
     else:
         k = int(0)  # the slot of offset (dx, dy, dz), as _stencil_index numbers them
         for dx in range(-reach[0], reach[0] + 1):
             for dy in range(-reach[1], reach[1] + 1):
                 for dz in range(-reach[2], reach[2] + 1):
-                    value = wp.float64(off[k * rows + row])
+                    value = off[k * cells + cell]
                     if value != wp.float64(0.0):
                         s += value * v[_flat(c + wp.vec3i(dx, dy, dz), dims) * columns + column]
                     k += 1
@@ -229,8 +217,8 @@ def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=Any), row:
 @wp.func
 def _grid_apply_at(level: Level, cell: int, v: wp.array(dtype=wp.float64), columns: int, column: int) -> wp.float64:
     """(K_l V)[cell, column] for V stored as [cell * columns + column] (a vector: 1 column)."""
-    return level.diag[cell] * v[cell * columns + column] + _stencil_sum(level.dims, level.reach, level.off, cell,
-                                                                        level.diag.shape[0], cell, v, columns, column)
+    return level.diag[cell] * v[cell * columns + column] + _stencil_sum(level.dims, level.reach, level.off, cell, v,
+                                                                        columns, column)
 
 
 @wp.func
@@ -275,19 +263,13 @@ def _aggregate(x: wp.array(dtype=wp.vec3), row_type: wp.array(dtype=wp.int32), l
 
 
 @wp.kernel
-def _coarsen_particles(pairs: Pairs, a: wp.array(dtype=wp.float32), a_half: wp.array(dtype=wp.float16),
-                       diag: wp.array(dtype=wp.float64), aggregate: wp.array(dtype=wp.int32), coarse: Level,
-                       couplings: wp.array(dtype=wp.int32)):
-    """The first grid's Galerkin matrix P^T K P (atomic sums over the aggregates' pairs), and each particle's
-    couplings to the first grid's cells (Multigrid.couplings: the float16 smoothing couplings summed by the
-    neighbour's aggregate, in units of 2^-24, which float16 values in [0, 1] are whole multiples of)."""
+def _coarsen_particles(pairs: Pairs, a: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float64),
+                       aggregate: wp.array(dtype=wp.int32), coarse: Level):
     i = wp.tid()
-    n = pairs.count.shape[0]
-    for s in range(couplings.shape[0] // n):
-        couplings[s * n + i] = 0
     I = aggregate[i]
     if I < 0:
         return
+    n = pairs.count.shape[0]
     cells = coarse.diag.shape[0]
     cI = _coords(I, coarse.dims)
     d = diag[i]
@@ -296,16 +278,14 @@ def _coarsen_particles(pairs: Pairs, a: wp.array(dtype=wp.float32), a_half: wp.a
         aij = a[slot]
         if aij != 0.0:
             J = aggregate[pairs.index[slot]]
-            delta = _coords(J, coarse.dims) - cI
-            delta = wp.vec3i(wp.clamp(delta[0], -coarse.reach[0], coarse.reach[0]),
-                             wp.clamp(delta[1], -coarse.reach[1], coarse.reach[1]),
-                             wp.clamp(delta[2], -coarse.reach[2], coarse.reach[2]))
-            s = _stencil_index(delta, coarse.reach)
-            couplings[s * n + i] = couplings[s * n + i] + wp.int32(wp.float32(a_half[slot]) * 16777216.0)
             if J == I:
                 d -= wp.float64(aij)
             else:
-                wp.atomic_add(coarse.off, s * cells + I, -wp.float64(aij))
+                delta = _coords(J, coarse.dims) - cI
+                delta = wp.vec3i(wp.clamp(delta[0], -coarse.reach[0], coarse.reach[0]),
+                                 wp.clamp(delta[1], -coarse.reach[1], coarse.reach[1]),
+                                 wp.clamp(delta[2], -coarse.reach[2], coarse.reach[2]))
+                wp.atomic_add(coarse.off, _stencil_index(delta, coarse.reach) * cells + I, -wp.float64(aij))
     wp.atomic_add(coarse.diag, I, d)
 
 
@@ -385,56 +365,55 @@ def _cycle_matrices(fine: Level, width: int):
 @wp.kernel(grid_stride=False)  # the lean launch, as in wisph.ppe: 96 -> 82 us on an H200 (RESULTS, session 37)
 def _fine_restrict(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp.float64,
                    diag: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64), jacobi: wp.array(dtype=wp.float64),
-                   omega: wp.float64, aggregate: wp.array(dtype=wp.int32), coarse: Level, t: wp.array(dtype=wp.float64)):
-    """The pre-smoothing from zero, x = omega D^-1 r: t = K~ x, kept for the post-smoothing, and the residual
-    r - t summed into the aggregates."""
+                   omega: wp.float64, aggregate: wp.array(dtype=wp.int32), coarse: Level):
+    """The residual after pre-smoothing from zero, r - K~ (omega D^-1 r), summed into the aggregates."""
     i = wp.tid()
-    ti = omega * smoother_row_product(pairs, i, a_half, scale, diag, jacobi)
-    t[i] = ti
     I = aggregate[i]
     if I >= 0:
-        wp.atomic_add(coarse.r, I, r[i] - ti)
+        wp.atomic_add(coarse.r, I, r[i] - omega * smoother_row_product(pairs, i, a_half, scale, diag, jacobi))
 
 
-@wp.kernel
-def _fine_postsmooth(aggregate: wp.array(dtype=wp.int32), couplings: wp.array(dtype=wp.int32), coarse: Level,
-                     unit: wp.float64, diag: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64),
-                     r: wp.array(dtype=wp.float64), t: wp.array(dtype=wp.float64), omega: wp.float64,
-                     correction: wp.float64, clear: int, done: wp.array(dtype=wp.int32), z: wp.array(dtype=wp.float64),
-                     sums: wp.array(dtype=wp.float64)):
-    """The pre-smoothed x = omega D^-1 r with the first grid's correction prolonged by injection, w = x + c P y,
-    then z = w + omega D^-1 (r - K~ w), with K~ w = t + c (K~ P) y: the particle's couplings to the first grid's
-    cells around its own (``unit`` times Multigrid.couplings), not a sweep over its pairs. Also the solve's
-    r . z and r . r (:func:`wisph.ppe.residual_dots`). With ``clear`` (the first grid is the coarsest) the first
-    grid's r is cleared for the next application."""
+@wp.kernel(grid_stride=False)  # the lean launch, as in wisph.ppe: 12.3 -> 11.7 us on an H200
+def _fine_prolong(aggregate: wp.array(dtype=wp.int32), coarse: Level, cycles: int, weight: wp.float64,
+                  jacobi: wp.array(dtype=wp.float64), omega: wp.float64, correction: wp.float64, clear: int,
+                  w: wp.array(dtype=wp.float64)):
+    """w = omega D^-1 r (the pre-smoothing) + the prolonged coarse correction (the last cycle's y times its
+    weight, plus the earlier cycles' u when there are several); with ``clear`` (the first grid is the
+    coarsest) the first grid's r is cleared for the next application."""
+    i = wp.tid()
+    I = aggregate[i]
+    w[i] = omega * jacobi[i]
+    if I >= 0:
+        y = weight * coarse.y[I]
+        if cycles > 1:
+            y += coarse.u[I]
+        w[i] = w[i] + correction * y
+        if clear == 1:
+            coarse.r[I] = wp.float64(0.0)
+
+
+@wp.kernel  # keeps the grid-stride loop: without it this sweep took 106 us, not 102, on an H200 (RESULTS, session 37)
+def _fine_postsmooth(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp.float64,
+                     diag: wp.array(dtype=wp.float64), inv_diag: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.float64),
+                     w: wp.array(dtype=wp.float64), omega: wp.float64, done: wp.array(dtype=wp.int32),
+                     z: wp.array(dtype=wp.float64), sums: wp.array(dtype=wp.float64)):
+    """z = w + omega D^-1 (r - K~ w), and the solve's r . z and r . r (:func:`wisph.ppe.residual_dots`)."""
     block, lane = wp.tid()
     i = block * TILE + lane
     ri = wp.float64(0.0)
     zi = wp.float64(0.0)
-    n = r.shape[0]
-    if i < n:
-        inv = inv_diag[i]
-        residual = r[i]
-        w = omega * inv * residual
-        kpy = wp.float64(0.0)
-        I = aggregate[i]
-        if I >= 0:
-            y = coarse.y[I]
-            w += correction * y
-            kpy = diag[i] * y - unit * _stencil_sum(coarse.dims, coarse.reach, couplings, i, n, I, coarse.y, 1, 0)
-            if clear == 1:
-                coarse.r[I] = wp.float64(0.0)
-        zi = w + omega * inv * (residual - t[i] - correction * kpy)
+    if i < r.shape[0]:
+        zi = w[i] + omega * inv_diag[i] * (r[i] - smoother_row_product(pairs, i, a_half, scale, diag, w))
         z[i] = zi
         if done[0] == 0:
-            ri = residual
+            ri = r[i]
     residual_dots(ri, zi, lane, sums)
 
 
 @wp.func
 def _grid_restrict_at(fine: Level, coarse: Level, omega: wp.float64, cell: int):
     r = fine.r[cell]
-    t = omega * (r + _stencil_sum(fine.dims, fine.reach, fine.scaled, cell, fine.diag.shape[0], cell, fine.r, 1, 0))
+    t = omega * (r + _stencil_sum(fine.dims, fine.reach, fine.scaled, cell, fine.r, 1, 0))
     fine.t[cell] = t
     wp.atomic_add(coarse.r, _flat(_coords(cell, fine.dims) / 2, coarse.dims), r - t)
 
@@ -454,18 +433,8 @@ def _grid_restrict(fine: Level, coarse: Level, omega: wp.float64, width: int):
 
 
 @wp.func
-def _store_correction(level: Level, cell: int, y: wp.float64, weight: wp.float64, earlier: int):
-    """level.y[cell] = weight y, plus the earlier cycles' u with ``earlier``: on the first grid after its last
-    cycle, the whole correction that the particles' post-smoothing prolongs (weight 1 and no u elsewhere)."""
-    if earlier == 1:
-        level.y[cell] = weight * y + level.u[cell]
-    else:
-        level.y[cell] = weight * y
-
-
-@wp.func
 def _grid_postsmooth_at(fine: Level, coarse: Level, omega: wp.float64, correction: wp.float64, clear: int,
-                        clear_coarse: int, weight: wp.float64, earlier: int, cell: int):
+                        clear_coarse: int, cell: int):
     inv = fine.inv_diag[cell]
     r = fine.r[cell]
     if clear == 1:
@@ -486,25 +455,24 @@ def _grid_postsmooth_at(fine: Level, coarse: Level, omega: wp.float64, correctio
                 b += 1
     own = _flat(parent, coarse.dims)
     x = omega * inv * r + correction * coarse.y[own]
-    _store_correction(fine, cell, x + omega * inv * (r - fine.t[cell] - correction * kpy), weight, earlier)
+    fine.y[cell] = x + omega * inv * (r - fine.t[cell] - correction * kpy)
     if clear_coarse == 1:
         coarse.r[own] = wp.float64(0.0)
 
 
 @wp.kernel
 def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: wp.float64, clear: int,
-                     clear_coarse: int, weight: wp.float64, earlier: int, width: int):
+                     clear_coarse: int, width: int):
     """The pre-smoothed x = omega D^-1 r with the coarse correction prolonged by injection, x + c P y_coarse,
     then y = x + omega D^-1 (r - K x), with
     K x = t + c (K P) y_coarse: the couplings to the few coarse cells around, instead of the full stencil; in
     the listed cells (an empty cell's y is 0 for the step, :func:`_row_list`). With ``clear`` r is cleared for
     the next cycle's restriction (only this cell reads it), with ``clear_coarse`` (the coarse grid is the
-    coarsest) the coarse r: every coarse cell that holds a residual has a child here. y is stored by
-    :func:`_store_correction`."""
+    coarsest) the coarse r: every coarse cell that holds a residual has a child here."""
     b = wp.tid()
     cell = _listed_cell(fine, b)
     while cell >= 0:
-        _grid_postsmooth_at(fine, coarse, omega, correction, clear, clear_coarse, weight, earlier, cell)
+        _grid_postsmooth_at(fine, coarse, omega, correction, clear, clear_coarse, cell)
         b += width
         cell = _listed_cell(fine, b)
 
@@ -512,7 +480,7 @@ def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: 
 @wp.kernel
 def _grid_next_cycle(level: Level, first: int, weight: wp.float64, width: int):
     """Between two cycles on the first grid: u += weight y (u = weight y after the first) and r -= weight K y,
-    the residual left; in the listed cells (only theirs are read: by the post-smoothing and the next
+    the residual left; in the listed cells (only theirs are read: by the prolongation and the next
     restriction)."""
     b = wp.tid()
     cell = _listed_cell(level, b)
@@ -602,11 +570,11 @@ def _chebyshev_step(level: Level, threads: int, d: wp.array(dtype=wp.float64), s
 
 
 @wp.kernel
-def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level, weight: wp.float64, earlier: int):
+def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level):
     """y = S r on the coarsest grid, S the matrix of its Chebyshev solve (:func:`_chebyshev_step`: row of cell i
     at i * cells, column b for the b-th listed cell), over its listed cells. One block per listed cell, its
-    lanes share the row's columns and the block sums them (on the CPU a block is one thread), and y is stored by
-    :func:`_store_correction`. The empty cells' y was set to 0 with the list (:func:`_row_list`)."""
+    lanes share the row's columns and the block sums them (on the CPU a block is one thread). The empty cells'
+    y was set to 0 with the list (:func:`_row_list`)."""
     a, lane = wp.tid()
     cells = level.diag.shape[0]
     count = level.rank[cells - 1]
@@ -617,7 +585,7 @@ def _coarsest_solve(solve: wp.array(dtype=wp.float64), level: Level, weight: wp.
             s += solve[row + b] * level.r[level.rows[b]]
     total = wp.tile_sum(wp.tile(s))
     if lane == 0 and a < count:
-        _store_correction(level, level.rows[a], total[0], weight, earlier)
+        level.y[level.rows[a]] = total[0]
 
 
 def _launch_width(count: int, cells: int) -> int:
@@ -714,12 +682,7 @@ class Multigrid:
             dims = [(d + 1) // 2 for d in dims]
             reach = 1
         self.aggregate = wp.zeros(n, dtype=wp.int32, device=self.device)
-        self._t = wp.zeros(n, dtype=wp.float64, device=self.device)  # K~ x after the fine pre-smoothing
-        #: each particle's couplings to the first grid's cells around its own, [s * n + i] for the stencil slot s of
-        #: the cell's offset: sum of a_half_ij / 2^-24 over the neighbours j in that cell (_coarsen_particles), so
-        #: that (K~ P y)_i is diag_i y_I - scale 2^-24 sum_s couplings y: whole numbers, exact in int32, and the
-        #: same K~ P that the restriction's sweep over the pairs applies (M stays symmetric; module docstring)
-        self.couplings = wp.zeros(n * self.stencils[0], dtype=wp.int32, device=self.device)
+        self._w = wp.zeros(n, dtype=wp.float64, device=self.device)
         cells = self.cells(self.levels[-1])
         # the coarsest solve as a matrix S (cells x cells), and the Chebyshev steps' work matrices
         self._solve, self._step, self._iterate = (wp.zeros(cells * cells, dtype=wp.float64, device=self.device)
@@ -754,11 +717,8 @@ class Multigrid:
     def cells(level: Level) -> int:
         return level.dims[0] * level.dims[1] * level.dims[2]
 
-    def build(self, pairs: Pairs, a: wp.array, a_half: wp.array, diag: wp.array, x: wp.array,
-              row_type: wp.array) -> None:
-        """Aggregates, Galerkin coarse matrices and the particles' couplings to the first grid for the assembled
-        PPE (``a``, and ``a_half`` as :func:`wisph.ppe.smoother_row_product` reads it; rows with row_type != 0 are
-        left out)."""
+    def build(self, pairs: Pairs, a: wp.array, diag: wp.array, x: wp.array, row_type: wp.array) -> None:
+        """Aggregates and Galerkin coarse matrices for the assembled PPE (rows with row_type != 0 are left out)."""
         dev, n = self.device, pairs.count.shape[0]
         first = self.levels[0]
         wp.launch(_aggregate, dim=n, inputs=[x, row_type, self.lo, self.cell_size, first.dims, self.aggregate],
@@ -766,8 +726,7 @@ class Multigrid:
         for level in self.levels:
             level.diag.zero_()
             level.off.zero_()
-        wp.launch(_coarsen_particles, dim=n, inputs=[pairs, a, a_half, diag, self.aggregate, first, self.couplings],
-                  device=dev)
+        wp.launch(_coarsen_particles, dim=n, inputs=[pairs, a, diag, self.aggregate, first], device=dev)
         for fine, coarse in zip(self.levels, self.levels[1:]):
             wp.launch(_coarsen_grid, dim=self.cells(fine), inputs=[fine, coarse], device=dev)
         for level in self.levels:
@@ -839,9 +798,9 @@ class Multigrid:
         Every level's r is zero between cycles (each cycle's last reader clears it), so that the restrictions
         can sum into it without a clearing pass of their own. ``launch`` stands for ``wp.launch`` (the PPE
         solver passes a recorder)."""
-        dev, n, omega = self.device, pairs.count.shape[0], self.omega
+        dev, n, omega, w = self.device, pairs.count.shape[0], self.omega, self._w
         levels = self.levels
-        launch(_fine_restrict, dim=n, inputs=[pairs, *smoother, diag, r, z, omega, self.aggregate, levels[0], self._t],
+        launch(_fine_restrict, dim=n, inputs=[pairs, *smoother, diag, r, z, omega, self.aggregate, levels[0]],
                device=dev)
         for cycle in range(self.cycles):
             if cycle > 0:
@@ -849,32 +808,24 @@ class Multigrid:
                 launch(_grid_next_cycle, dim=width,
                        inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1]), width], device=dev)
             self._grid_cycle(cycle == self.cycles - 1, launch)
-        unit = smoother[1] * wp.float64(2.0**-24)  # the couplings' unit (_coarsen_particles)
-        launch_blocks(_fine_postsmooth, n, [self.aggregate, self.couplings, levels[0], unit, diag, inv_diag, r, self._t,
-                                            omega, self.correction, int(len(levels) == 1), done, z, sums], dev, launch)
+        launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
+                                             z, omega, self.correction, int(len(levels) == 1), w], device=dev)
+        launch_blocks(_fine_postsmooth, n, [pairs, *smoother, diag, inv_diag, r, w, omega, done, z, sums], dev, launch)
 
     def _grid_cycle(self, last_cycle: bool, launch) -> None:
         """One V-cycle over the grids for the first grid's r, into its y. The first grid's r is kept for the
-        next cycle unless this is the last one, after which its y holds the whole correction, the cycles'
-        weighted sum (:func:`_store_correction`)."""
+        next cycle unless this is the last one."""
         dev, omega, levels = self.device, self.omega, self.levels
-
-        def storing(level):  # _store_correction's weight and earlier for the y of this level
-            if last_cycle and level is levels[0]:
-                return [wp.float64(self._weights[-1]), int(self.cycles > 1)]
-            return [wp.float64(1.0), 0]
-
         for fine, coarse, width in zip(levels, levels[1:], self.widths):
             launch(_grid_restrict, dim=width, inputs=[fine, coarse, omega, width], device=dev)
         last = levels[-1]
         cells = self.cells(last)
         lanes = _solve_lanes(cells) if dev.is_cuda else 1  # a CPU block is one thread
-        launch(_coarsest_solve, dim=[cells, lanes], inputs=[self._solve, last, *storing(last)], block_dim=lanes,
-               device=dev)
+        launch(_coarsest_solve, dim=[cells, lanes], inputs=[self._solve, last], block_dim=lanes, device=dev)
         for fine, coarse, width in reversed(list(zip(levels, levels[1:], self.widths))):
             clear = last_cycle or fine is not levels[0]
-            launch(_grid_postsmooth, dim=width, inputs=[fine, coarse, omega, self.correction, int(clear),
-                                                        int(coarse is last), *storing(fine), width], device=dev)
+            launch(_grid_postsmooth, dim=width,
+                   inputs=[fine, coarse, omega, self.correction, int(clear), int(coarse is last), width], device=dev)
 
     def describe(self) -> str:
         return " > ".join(f"{self.cells(level)} cells x {stencil}" for level, stencil in zip(self.levels, self.stencils))

@@ -377,7 +377,7 @@ class PressureSolver:
         self.pairs.count, self.pairs.index = self._entries, nl.index
         self.pairs.w, self.pairs.dwdr_over_r = nl.w, nl.dwdr_over_r
         if self.multigrid is not None:
-            self.multigrid.build(self.pairs, self.a, self.a_half, self.diag, x, self.row_type)
+            self.multigrid.build(self.pairs, self.a, self.diag, x, self.row_type)
 
     def _smoother(self) -> tuple:
         """The fine smoothing's couplings: float16 a_ij / scale, and the scale."""
