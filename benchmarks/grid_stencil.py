@@ -7,7 +7,7 @@ written five ways, each timed per launch inside a captured CUDA graph of 50 laun
 - cell-major coefficients ``[cell * 27 + s]``, a loop over the 27 with a branch on zero coefficients (before);
 - slot-major ``[s * cells + cell]``, the same loop;
 - slot-major, the 3 x 3 x 3 loop unrolled, without a branch, neighbour indices clamped into the grid: the
-  library's own ``_grid_apply``;
+  library's own ``_grid_apply_at`` (on Level.off);
 - slot-major, unrolled, with the branch;
 - one 32-lane block per cell, a lane per coefficient, summed by the block;
 - the library's product over a list of the cells that hold a row, one thread per listed cell (a launch of
@@ -31,7 +31,7 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
 
-from wisph.multigrid import (COARSEST_CELLS, Level, _coarsest_solve, _coords, _flat, _grid_apply,  # noqa: E402
+from wisph.multigrid import (COARSEST_CELLS, Level, _coarsest_solve, _coords, _flat, _grid_apply_at,  # noqa: E402
                              _solve_lanes, _stencil_offset)
 
 
@@ -54,10 +54,10 @@ def k_loop_branch(dims: wp.vec3i, reach: wp.vec3i, diag: wp.array(dtype=wp.float
 
 @wp.kernel
 def k_library(level: Level, v: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
-    """The library's product (wisph.multigrid._grid_apply): at reach 1 in 3D, unrolled without a branch."""
+    """The library's product (wisph.multigrid._grid_apply_at): at reach 1 in 3D, unrolled without a branch."""
     cell = wp.tid()
     if level.diag[cell] != wp.float64(0.0):
-        y[cell] = _grid_apply(level, cell, v)
+        y[cell] = _grid_apply_at(level, level.off, cell, cell, v, 1, 0)
 
 
 @wp.kernel
@@ -65,7 +65,7 @@ def k_listed(level: Level, occupied: wp.array(dtype=wp.int32), v: wp.array(dtype
              y: wp.array(dtype=wp.float64)):
     """The library's product in the listed cells only."""
     cell = occupied[wp.tid()]
-    y[cell] = _grid_apply(level, cell, v)
+    y[cell] = _grid_apply_at(level, level.off, cell, cell, v, 1, 0)
 
 
 @wp.kernel

@@ -160,13 +160,13 @@ def test_weighted_grid_cycles_stay_positive_semi_definite_past_two():
 
 
 def _grid_matrix(level, off, diag):
-    """The dense matrix of a stencil stored like a grid's K (``off`` slot-major, any reach, ``diag`` its centre),
-    checking on the way that nothing is stored past the grid's edge; and the cells' coordinates."""
+    """The dense matrix of a stencil stored like a grid's K (``off`` slot-major by cell, any reach, ``diag`` its
+    centre), checking on the way that nothing is stored past the grid's edge; and the cells' coordinates."""
     dims = [level.dims[axis] for axis in range(3)]
     reach = np.array([level.reach[axis] for axis in range(3)])
     cells = int(np.prod(dims))
     offsets = np.stack(np.meshgrid(*[np.arange(-r, r + 1) for r in reach], indexing="ij"), axis=-1).reshape(-1, 3)
-    off = off.numpy().reshape(len(offsets), cells)
+    off = off.reshape(len(offsets), cells)
     k = np.diag(diag)
     coords = np.stack(np.unravel_index(np.arange(cells), dims), axis=1)
     for s, offset in enumerate(offsets):
@@ -201,7 +201,7 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
     level = multigrid.levels[-1]
     assert [level.reach[axis] for axis in range(3)] == [1, 1, 1] and len(multigrid.levels) > 1
     cells = multigrid.cells(level)
-    k, _ = _grid_matrix(level, level.off, level.diag.numpy())
+    k, _ = _grid_matrix(level, level.off.numpy(), level.diag.numpy())
     occupied = level.diag.numpy() > 0
     count = int(occupied.sum())
     assert 10 < count < cells
@@ -236,7 +236,8 @@ def test_coarsest_solve_matrix_is_the_chebyshev_steps(threads, monkeypatch):
 def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
     # A grid cycle visits each grid twice (wisph.multigrid): its restriction forms K x of the pre-smoothing as
     # omega K D^-1 r, and its post-smoothing forms K P y_coarse from the couplings to the few coarse cells around.
-    # Both stored matrices must equal the products formed here in numpy from the stored stencil, on every grid
+    # Both stored matrices, kept by each occupied cell's place in the grid's list with a copy of K's stencil,
+    # must equal the products formed here in numpy from the stored stencil (the copy, K itself), on every grid
     # above the coarsest of hydrostatic_3d (its first grid has reach 2, the others 1: both stencil loops):
     # K D^-1 stored as its stencil, K P as [slot b, cell] with coarse cell (c - reach)_+ / 2 + b, in the rows of
     # the occupied cells (the only ones the cycle reads; the others are left as they were). Tolerance 1e-14
@@ -247,7 +248,7 @@ def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
     levels = multigrid.levels
     assert [levels[0].reach[axis] for axis in range(3)] == [2, 2, 2]
     for fine, coarse in zip(levels, levels[1:]):
-        k, coords = _grid_matrix(fine, fine.off, fine.diag.numpy())
+        k, coords = _grid_matrix(fine, fine.off.numpy(), fine.diag.numpy())
         cells, coarse_cells = multigrid.cells(fine), multigrid.cells(coarse)
         reach = np.array([fine.reach[axis] for axis in range(3)])
         coarse_dims = [coarse.dims[axis] for axis in range(3)]
@@ -257,12 +258,23 @@ def test_cycle_matrices_are_k_inverse_diagonal_and_k_p():
         occupied = fine.diag.numpy() != 0.0
         assert 0 < occupied.sum() < cells
         kp = (k @ p)[occupied]
-        # K D^-1 without its centre, as the scaled stencil stores it
-        kd, _ = _grid_matrix(fine, fine.scaled, np.zeros(cells))
+        # the cycle's stencils are stored by the cell's place in the list of occupied cells: put them by cell
+        rows = fine.rows.numpy()[:occupied.sum()]
+        assert (occupied[rows]).all()
+
+        def by_cell(stencil):
+            values = stencil.numpy().reshape(-1, cells)
+            out = np.zeros_like(values)
+            out[:, rows] = values[:, :rows.size]
+            return out
+
+        # K (its stencil, for the product between two cycles) and K D^-1 without its centre (the scaled one)
+        assert np.array_equal(by_cell(fine.stencil)[:, occupied], fine.off.numpy().reshape(-1, cells)[:, occupied])
+        kd, _ = _grid_matrix(fine, by_cell(fine.scaled), np.zeros(cells))
         expected = ((k - np.diag(np.diag(k))) * fine.inv_diag.numpy()[None, :])[occupied]
         assert np.abs(kd[occupied] - expected).max() <= 1e-14 * np.abs(expected).max()
         widths = reach + 1
-        coupling = fine.coupling.numpy().reshape(int(np.prod(widths)), cells)
+        coupling = by_cell(fine.coupling)
         base = np.maximum(coords - reach, 0) // 2
         stored = np.zeros((cells, coarse_cells))
         for b, slot in enumerate(np.stack(np.meshgrid(*[np.arange(w) for w in widths], indexing="ij"),

@@ -141,10 +141,13 @@ class Level:
     inv_diag: wp.array(dtype=wp.float64)
     off: wp.array(dtype=wp.float64)  # [s * cells + cell]: K between the cell and cell + offset(s)
     # Below the coarsest grid only (empty there), rebuilt with the matrix; they let a cycle visit each grid twice
-    # (see _grid_restrict and _grid_postsmooth):
-    scaled: wp.array(dtype=wp.float64)  # [s * cells + cell]: off times D^-1 of the neighbour, the stencil of K D^-1
-    coupling: wp.array(dtype=wp.float64)  # [b * cells + cell]: K P, the cell's coupling to the coarse cells
-    t: wp.array(dtype=wp.float64)  # K x after the pre-smoothing
+    # (see _grid_restrict and _grid_postsmooth). They are stored by the cell's place b in the grid's list of the
+    # cells that hold a row (``rows``), not by the cell, so that the threads of a warp, which walk neighbouring
+    # places of the list, read neighbouring addresses: the listed cells are a fifth of the grid's, in runs
+    scaled: wp.array(dtype=wp.float64)  # [s * cells + b]: off times D^-1 of the neighbour, the stencil of K D^-1
+    coupling: wp.array(dtype=wp.float64)  # [slot * cells + b]: K P, the cell's coupling to the coarse cells
+    stencil: wp.array(dtype=wp.float64)  # [s * cells + b]: off, for the product K y between two cycles
+    t: wp.array(dtype=wp.float64)  # [b]: K x after the pre-smoothing
     r: wp.array(dtype=wp.float64)
     y: wp.array(dtype=wp.float64)
     u: wp.array(dtype=wp.float64)  # first grid, with cycles > 1: the corrections of the earlier cycles
@@ -183,10 +186,11 @@ def _stencil_size(reach: wp.vec3i) -> int:
 
 
 @wp.func
-def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=wp.float64), cell: int,
+def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=wp.float64), row: int, cell: int,
                  v: wp.array(dtype=wp.float64), columns: int, column: int) -> wp.float64:
-    """sum_s off[s, cell] V[cell + offset(s), column] for V stored as [cell * columns + column] (a vector: 1
-    column): a stencil without its centre, with the slot-major layout of Level.off."""
+    """sum_s off[s, row] V[cell + offset(s), column] for V stored as [cell * columns + column] (a vector: 1
+    column): a stencil without its centre, slot-major as Level.off, its coefficients in ``row`` (the cell itself
+    in Level.off, its place in the grid's list in the stencils of the cycle, Level.scaled and Level.stencil)."""
     cells = dims[0] * dims[1] * dims[2]
     c = _coords(cell, dims)
     s = wp.float64(0.0)
@@ -201,13 +205,13 @@ def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=wp.float64
                 iy = (ix + wp.clamp(c[1] + dy - 1, 0, hi[1])) * dims[2]
                 for dz in range(3):
                     neighbour = iy + wp.clamp(c[2] + dz - 1, 0, hi[2])
-                    s += off[((dx * 3 + dy) * 3 + dz) * cells + cell] * v[neighbour * columns + column]
+                    s += off[((dx * 3 + dy) * 3 + dz) * cells + row] * v[neighbour * columns + column]
     else:
         k = int(0)  # the slot of offset (dx, dy, dz), as _stencil_index numbers them
         for dx in range(-reach[0], reach[0] + 1):
             for dy in range(-reach[1], reach[1] + 1):
                 for dz in range(-reach[2], reach[2] + 1):
-                    value = off[k * cells + cell]
+                    value = off[k * cells + row]
                     if value != wp.float64(0.0):
                         s += value * v[_flat(c + wp.vec3i(dx, dy, dz), dims) * columns + column]
                     k += 1
@@ -215,16 +219,12 @@ def _stencil_sum(dims: wp.vec3i, reach: wp.vec3i, off: wp.array(dtype=wp.float64
 
 
 @wp.func
-def _grid_apply_at(level: Level, cell: int, v: wp.array(dtype=wp.float64), columns: int, column: int) -> wp.float64:
-    """(K_l V)[cell, column] for V stored as [cell * columns + column] (a vector: 1 column)."""
-    return level.diag[cell] * v[cell * columns + column] + _stencil_sum(level.dims, level.reach, level.off, cell, v,
+def _grid_apply_at(level: Level, off: wp.array(dtype=wp.float64), row: int, cell: int, v: wp.array(dtype=wp.float64),
+                   columns: int, column: int) -> wp.float64:
+    """(K_l V)[cell, column] for V stored as [cell * columns + column] (a vector: 1 column), K's couplings from
+    ``off`` in ``row`` (:func:`_stencil_sum`: Level.off and the cell, or Level.stencil and its place in the list)."""
+    return level.diag[cell] * v[cell * columns + column] + _stencil_sum(level.dims, level.reach, off, row, cell, v,
                                                                         columns, column)
-
-
-@wp.func
-def _grid_apply(level: Level, cell: int, v: wp.array(dtype=wp.float64)) -> wp.float64:
-    """(K_l v)_cell."""
-    return _grid_apply_at(level, cell, v, 1, 0)
 
 
 @wp.func
@@ -329,33 +329,34 @@ def _listed_cell(level: Level, b: int) -> int:
 
 
 @wp.func
-def _cycle_matrices_at(fine: Level, cell: int):
+def _cycle_matrices_at(fine: Level, cell: int, b: int):
     cells = fine.diag.shape[0]
     c = _coords(cell, fine.dims)
     base = _parent_base(c, fine.reach)
     for slot in range(_coupling_size(fine.reach)):
-        fine.coupling[slot * cells + cell] = wp.float64(0.0)
-    fine.coupling[_coupling_slot(-base, fine.reach) * cells + cell] = fine.diag[cell]  # the cell's own coarse cell
+        fine.coupling[slot * cells + b] = wp.float64(0.0)
+    fine.coupling[_coupling_slot(-base, fine.reach) * cells + b] = fine.diag[cell]  # the cell's own coarse cell
     for k in range(_stencil_size(fine.reach)):
         value = fine.off[k * cells + cell]
         scaled = wp.float64(0.0)
         if value != wp.float64(0.0):
             neighbour = c + _stencil_offset(k, fine.reach)
             scaled = value * fine.inv_diag[_flat(neighbour, fine.dims)]
-            at = _coupling_slot(neighbour / 2 - c / 2 - base, fine.reach) * cells + cell
+            at = _coupling_slot(neighbour / 2 - c / 2 - base, fine.reach) * cells + b
             fine.coupling[at] = fine.coupling[at] + value
-        fine.scaled[k * cells + cell] = scaled
+        fine.scaled[k * cells + b] = scaled
+        fine.stencil[k * cells + b] = value
 
 
 @wp.kernel
 def _cycle_matrices(fine: Level, width: int):
-    """The stencil of K D^-1 (``scaled``) and K P (``coupling``) of a grid that is not the coarsest, from its
-    matrix and inverse diagonal, in the rows of the listed cells (the others keep what they held: the cycle's
-    kernels read only the listed cells' rows)."""
+    """The stencils of K D^-1 (``scaled``), K P (``coupling``) and K (``stencil``) of a grid that is not the
+    coarsest, from its matrix and inverse diagonal, for each listed cell at its place in the list (the places
+    past the list's end keep what they held: the cycle's kernels read only the listed cells')."""
     b = wp.tid()
     cell = _listed_cell(fine, b)
     while cell >= 0:
-        _cycle_matrices_at(fine, cell)
+        _cycle_matrices_at(fine, cell, b)
         b += width
         cell = _listed_cell(fine, b)
 
@@ -411,10 +412,10 @@ def _fine_postsmooth(pairs: Pairs, a_half: wp.array(dtype=wp.float16), scale: wp
 
 
 @wp.func
-def _grid_restrict_at(fine: Level, coarse: Level, omega: wp.float64, cell: int):
+def _grid_restrict_at(fine: Level, coarse: Level, omega: wp.float64, cell: int, b: int):
     r = fine.r[cell]
-    t = omega * (r + _stencil_sum(fine.dims, fine.reach, fine.scaled, cell, fine.r, 1, 0))
-    fine.t[cell] = t
+    t = omega * (r + _stencil_sum(fine.dims, fine.reach, fine.scaled, b, cell, fine.r, 1, 0))
+    fine.t[b] = t
     wp.atomic_add(coarse.r, _flat(_coords(cell, fine.dims) / 2, coarse.dims), r - t)
 
 
@@ -427,14 +428,14 @@ def _grid_restrict(fine: Level, coarse: Level, omega: wp.float64, width: int):
     b = wp.tid()
     cell = _listed_cell(fine, b)
     while cell >= 0:
-        _grid_restrict_at(fine, coarse, omega, cell)
+        _grid_restrict_at(fine, coarse, omega, cell, b)
         b += width
         cell = _listed_cell(fine, b)
 
 
 @wp.func
 def _grid_postsmooth_at(fine: Level, coarse: Level, omega: wp.float64, correction: wp.float64, clear: int,
-                        clear_coarse: int, cell: int):
+                        clear_coarse: int, cell: int, b: int):
     inv = fine.inv_diag[cell]
     r = fine.r[cell]
     if clear == 1:
@@ -445,17 +446,17 @@ def _grid_postsmooth_at(fine: Level, coarse: Level, omega: wp.float64, correctio
     base = parent + _parent_base(c, fine.reach)
     hi = coarse.dims - wp.vec3i(1, 1, 1)
     kpy = wp.float64(0.0)
-    b = int(0)
+    slot = int(0)
     for bx in range(fine.reach[0] + 1):
         ix = wp.min(base[0] + bx, hi[0]) * coarse.dims[1]
         for by in range(fine.reach[1] + 1):
             iy = (ix + wp.min(base[1] + by, hi[1])) * coarse.dims[2]
             for bz in range(fine.reach[2] + 1):
-                kpy += fine.coupling[b * cells + cell] * coarse.y[iy + wp.min(base[2] + bz, hi[2])]
-                b += 1
+                kpy += fine.coupling[slot * cells + b] * coarse.y[iy + wp.min(base[2] + bz, hi[2])]
+                slot += 1
     own = _flat(parent, coarse.dims)
     x = omega * inv * r + correction * coarse.y[own]
-    fine.y[cell] = x + omega * inv * (r - fine.t[cell] - correction * kpy)
+    fine.y[cell] = x + omega * inv * (r - fine.t[b] - correction * kpy)
     if clear_coarse == 1:
         coarse.r[own] = wp.float64(0.0)
 
@@ -472,22 +473,28 @@ def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: 
     b = wp.tid()
     cell = _listed_cell(fine, b)
     while cell >= 0:
-        _grid_postsmooth_at(fine, coarse, omega, correction, clear, clear_coarse, cell)
+        _grid_postsmooth_at(fine, coarse, omega, correction, clear, clear_coarse, cell, b)
         b += width
         cell = _listed_cell(fine, b)
 
 
 @wp.kernel
-def _grid_next_cycle(level: Level, first: int, weight: wp.float64, width: int):
+def _grid_next_cycle(level: Level, first: int, weight: wp.float64, coarsest: int, width: int):
     """Between two cycles on the first grid: u += weight y (u = weight y after the first) and r -= weight K y,
     the residual left; in the listed cells (only theirs are read: by the prolongation and the next
-    restriction)."""
+    restriction). K's stencil is read from Level.stencil, or from Level.off where the first grid is the
+    coarsest (which has no cycle stencils)."""
     b = wp.tid()
     cell = _listed_cell(level, b)
     while cell >= 0:
         y = weight * level.y[cell]
         level.u[cell] = wp.where(first == 1, y, level.u[cell] + y)
-        level.r[cell] = level.r[cell] - weight * _grid_apply(level, cell, level.y)
+        Ky = wp.float64(0.0)
+        if coarsest == 1:
+            Ky = _grid_apply_at(level, level.off, cell, cell, level.y, 1, 0)
+        else:
+            Ky = _grid_apply_at(level, level.stencil, b, cell, level.y, 1, 0)
+        level.r[cell] = level.r[cell] - weight * Ky
         b += width
         cell = _listed_cell(level, b)
 
@@ -564,7 +571,8 @@ def _chebyshev_step(level: Level, threads: int, d: wp.array(dtype=wp.float64), s
         cell = e[2]
         k = cell * cells + e[1]
         unit = wp.where(e[0] == e[1], wp.float64(1.0), wp.float64(0.0))
-        step = keep * d[k] + scale * level.inv_diag[cell] * (unit - _grid_apply_at(level, cell, source, cells, e[1]))
+        product = _grid_apply_at(level, level.off, cell, cell, source, cells, e[1])
+        step = keep * d[k] + scale * level.inv_diag[cell] * (unit - product)
         d[k] = step
         target[k] = source[k] + step
 
@@ -706,7 +714,8 @@ class Multigrid:
         new = lambda size: wp.zeros(size, dtype=wp.float64, device=self.device)  # noqa: E731
         level.diag, level.inv_diag, level.off = new(cells), new(cells), new(cells * stencil)
         below = 0 if coarsest else cells  # the arrays that only grids with a coarser one below use
-        level.scaled, level.coupling = new(below * stencil), new(below * math.prod(r + 1 for r in reaches))
+        level.scaled, level.stencil = new(below * stencil), new(below * stencil)
+        level.coupling = new(below * math.prod(r + 1 for r in reaches))
         level.t = new(below)
         level.r, level.y, level.u = (new(cells) for _ in range(3))
         level.rank, level.rows = (wp.zeros(cells, dtype=wp.int32, device=self.device) for _ in range(2))
@@ -805,8 +814,8 @@ class Multigrid:
         for cycle in range(self.cycles):
             if cycle > 0:
                 width = self.widths[0]
-                launch(_grid_next_cycle, dim=width,
-                       inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1]), width], device=dev)
+                launch(_grid_next_cycle, dim=width, inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1]),
+                                                            int(len(levels) == 1), width], device=dev)
             self._grid_cycle(cycle == self.cycles - 1, launch)
         launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
                                              z, omega, self.correction, int(len(levels) == 1), w], device=dev)
