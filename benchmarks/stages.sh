@@ -6,8 +6,8 @@
 # (.gpu listed in .git/info/exclude, carried to the device), then on the device, from the root:
 #     source .devkit/install.sh; bash benchmarks/stages.sh LIMIT_S STAGE...
 # STAGE is kp:NAME (kernel profile at t = 0.5 s), check:NAME (one PCG solve's cost against its floor),
-# full:NAME (the 6 s run), all three on kleefsman_3d_fine, or scale:NAME (the scale sweep), gs:NAME (grid_stencil.py)
-# or ps:NAME (pair_sweep.py);
+# full:NAME (the 6 s run), ig:NAME (iteration_graph.py at t = 0.5 s), all four on kleefsman_3d_fine, or scale:NAME
+# (the scale sweep), gs:NAME (grid_stencil.py) or ps:NAME (pair_sweep.py);
 # every argument is checked before the first stage runs; a stage that would start with under 20 s of LIMIT_S
 # left is skipped. Outputs go to $OUT.
 limit=$1; shift
@@ -15,8 +15,8 @@ root=$PWD; start=$(date +%s); snapshots=${SNAPSHOTS:-$root/.gpu}
 # every argument checked before any stage spends device time
 [[ $limit =~ ^[0-9]+$ ]] || { echo "stages.sh: LIMIT_S '$limit' is not a whole number of seconds" >&2; exit 2; }
 for stage in "$@"; do
-  case ${stage%%:*} in kp|check|full|scale|gs|ps) ;;
-    *) echo "stages.sh: unknown stage '$stage'; allowed: kp, check, full, scale, gs, ps, as STAGE:NAME" >&2; exit 2 ;;
+  case ${stage%%:*} in kp|check|full|ig|scale|gs|ps) ;;
+    *) echo "stages.sh: unknown stage '$stage'; allowed: kp, check, full, ig, scale, gs, ps, as STAGE:NAME" >&2; exit 2 ;;
   esac
   [ -d "$snapshots/${stage#*:}/benchmarks" ] || { echo "stages.sh: no snapshot tree $snapshots/${stage#*:}" >&2; exit 2; }
 done
@@ -36,6 +36,8 @@ for stage in "$@"; do
              --steps 10 --warmup 3 --tolerances 1e-4 1e-6 --out $OUT/check-$rev ;;
     full) timeout $left python3 harness.py --device cuda --full kleefsman_3d_fine \
             --set output.snapshot_interval=1.0 --out $OUT/full-$rev ;;
+    ig) timeout $left python3 iteration_graph.py --device cuda --case kleefsman_3d_fine --at 0.5 \
+          --out $OUT/iteration-$rev.json ;;
     scale) timeout $left python3 harness.py --device cuda --cases scale --preconditioners multigrid --steps 10 \
              --warmup 3 --tolerances --max-particles 3e7 --out $OUT/scale-$rev ;;
     gs) timeout $left python3 grid_stencil.py cuda:0 ;;
