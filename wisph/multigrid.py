@@ -36,7 +36,11 @@ cycle's kernels walk those lists with launches fitted to their length, not the g
 the first grid's cells are empty, and a launch over all of them took about twice what its bytes would
 (17.3 us captured on the H100, against about 6 us for grids one round of blocks can cover). On the H200 the
 lists halve the first grid's post-smoothing (24.3 to 12.3 us) and take 0.7 ms (7 %) off a step of
-kleefsman_3d_fine in the impact phase (benchmarks/RESULTS.md, session 17).
+kleefsman_3d_fine in the impact phase (benchmarks/RESULTS.md, session 17). The cycle's stencils are stored by
+each cell's place in its grid's list (Level.scaled), so that the threads of a warp, which walk neighbouring
+places, read neighbouring addresses: stored by cell, where the listed cells lie in runs among empty ones, the
+first grid's restriction and residual update took 17 us each inside the captured loop on the H100 at t = 0.5 s,
+and by place 8 (session 52).
 
 M is symmetric and positive definite, so CG applies:
 
