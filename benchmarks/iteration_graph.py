@@ -25,14 +25,13 @@ is timed on the CPU (no CUDA graphs): there the script only replays the launches
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
-import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 
+from grid_stencil import timed_graph  # noqa: E402
 from harness import case_at_time, copy_bandwidth, iteration_bytes  # noqa: E402
 
 
@@ -41,27 +40,10 @@ def _empty(flag: wp.array(dtype=wp.int32)):
     flag[0] = 0
 
 
-def timed_graph(device, launches, repeat: int) -> float:
-    """Microseconds per copy of ``launches`` (callables) in a graph of ``repeat`` copies; on the CPU the launches
-    only run once (0 is returned)."""
-    for launch in launches:
-        launch()
-    if not device.is_cuda:
-        return 0.0
-    wp.synchronize_device(device)
-    with wp.ScopedCapture(device=device) as capture:
-        for _ in range(repeat):
-            for launch in launches:
-                launch()
-    wp.capture_launch(capture.graph)  # warm-up
-    times = []
-    for _ in range(7):
-        wp.synchronize_device(device)
-        start = time.perf_counter()
-        wp.capture_launch(capture.graph)
-        wp.synchronize_device(device)
-        times.append(time.perf_counter() - start)
-    return 1e6 * float(np.median(times)) / repeat
+def timed(device, launches, repeat: int) -> float:
+    """Microseconds per copy of ``launches`` (callables, in order) in a graph of ``repeat`` copies (0 on the CPU,
+    where they only run once)."""
+    return timed_graph(device, lambda: [launch() for launch in launches], repeat)
 
 
 def recorded_iteration(simulation) -> list[tuple[str, str, object]]:
@@ -107,16 +89,16 @@ def main() -> None:
           f"{simulation.describe()}", flush=True)
     commands = recorded_iteration(simulation)
     flag = wp.zeros(1, dtype=wp.int32, device=device)
-    empty = timed_graph(device, [lambda: wp.launch(_empty, dim=1, inputs=[flag], device=device)], args.repeat)
-    whole = timed_graph(device, [command.launch for _, _, command in commands], args.repeat)
-    alone = [timed_graph(device, [command.launch], args.repeat) for _, _, command in commands]
+    empty = timed(device, [lambda: wp.launch(_empty, dim=1, inputs=[flag], device=device)], args.repeat)
+    whole = timed(device, [command.launch for _, _, command in commands], args.repeat)
+    alone = [timed(device, [command.launch], args.repeat) for _, _, command in commands]
     stages = {}
     for (_, name, command), us in zip(commands, alone):
         stages.setdefault(name, {"launches": [], "alone": 0.0})
         stages[name]["launches"].append(command.launch)
         stages[name]["alone"] += us
     for entry in stages.values():
-        entry["together"] = timed_graph(device, entry["launches"], args.repeat)
+        entry["together"] = timed(device, entry["launches"], args.repeat)
     if not device.is_cuda:
         print(f"{len(commands)} launches replayed on {device}; no graph timings there")
         return
