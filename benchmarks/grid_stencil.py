@@ -24,13 +24,13 @@ each result is checked against the first (the coarsest solve against numpy).
 """
 import math
 import sys
-import time
 
 import numpy as np
 import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 wp.set_module_options({"enable_backward": False})
 
+from harness import timed_graph  # noqa: E402
 from wisph.multigrid import (COARSEST_CELLS, Level, _coarsest_solve, _coords, _flat, _grid_apply_at,  # noqa: E402
                              _solve_lanes, _stencil_offset)
 
@@ -181,25 +181,6 @@ def coarsest_solve_time(device, cells, listed, lanes):
     matrix = solve.reshape(cells, cells)[rows][:, :listed]
     assert np.allclose(level.y.numpy()[rows], matrix @ r[rows], rtol=1e-12, atol=1e-12), lanes
     return us
-
-
-def timed_graph(device, launch, repeat=50):
-    """Microseconds per launch in a captured graph of ``repeat``; on the CPU (no graphs) the launch only runs."""
-    launch()
-    if not device.is_cuda:
-        return 0.0
-    wp.synchronize_device(device)
-    with wp.ScopedCapture(device=device) as capture:
-        for _ in range(repeat):
-            launch()
-    times = []
-    for _ in range(7):
-        wp.synchronize_device(device)
-        t = time.perf_counter()
-        wp.capture_launch(capture.graph)
-        wp.synchronize_device(device)
-        times.append(time.perf_counter() - t)
-    return 1e6 * float(np.median(times)) / repeat
 
 
 def main():

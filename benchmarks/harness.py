@@ -1,10 +1,13 @@
 """Performance harness: builds, checks and times wisph cases on the device it is given (not a timed test).
 
 For each case it prints one row: particles, ms per step (median), PPE iterations per step, ms per PPE
-iteration and that iteration's memory floor, neighbour-build ms, GPU memory in use, particle-steps per
-second. The floor is the bytes one PCG iteration's kernels must move with perfect caching (each array read or
-written once per kernel: 8 bytes per stored pair for index and coefficient, 132 bytes per row for the
-vectors; see ``iteration_bytes``) divided by the device-to-device copy bandwidth measured here.
+iteration two ways and that iteration's memory floor, neighbour-build ms, GPU memory in use, particle-steps per
+second. ``ms/PPE it`` is a whole solve's time over its iterations, its start included (a residual and a first
+preconditioner application); ``loop ms/it`` is one iteration alone, its launches replayed in a captured graph as
+the solve's loop runs them (``loop_iteration_ms``), the time that the floor is to be set against. The floor
+is the bytes one PCG iteration's kernels must move with perfect caching (each array read or written once per
+kernel: index and coefficient per stored pair, the vectors per row, the grids' stencils per listed cell; see
+``iteration_bytes``) divided by the device-to-device copy bandwidth measured here.
 
 It also checks the fast path against the simple one on the same state: the PPE is solved from the same warm
 start with the captured graph loop and with the host-checked loop, and the pressure difference is printed.
@@ -110,6 +113,78 @@ def fits(last: dict, particles: float, device) -> bool:
     return particles * per_particle < 0.9 * device.total_memory
 
 
+def timed_graph(device, launch, repeat=50):
+    """Microseconds per launch in a captured graph of ``repeat``; on the CPU (no graphs) the launch only runs."""
+    launch()
+    if not device.is_cuda:
+        return 0.0
+    wp.synchronize_device(device)
+    with wp.ScopedCapture(device=device) as capture:
+        for _ in range(repeat):
+            launch()
+    times = []
+    for _ in range(7):
+        wp.synchronize_device(device)
+        t = time.perf_counter()
+        wp.capture_launch(capture.graph)
+        wp.synchronize_device(device)
+        times.append(time.perf_counter() - t)
+    return 1e6 * float(np.median(times)) / repeat
+
+
+def prepare_next(simulation: Simulation) -> None:
+    """The next step's PPE assembled, as a step does before its solve (again if the neighbour list grew)."""
+    step = simulation.step
+    step.prepare(simulation.dt)
+    while not step.neighbours.complete():
+        step.prepare(simulation.dt)
+
+
+def recorded_iteration(simulation: Simulation) -> list[tuple[str, str, object]]:
+    """(kernel, stage, command) for each launch of one PCG iteration of the prepared PPE, in launch order, with
+    the solve started from the current pressure. The stage is "CG" (wisph.ppe), "particles" (the multigrid's
+    ``_fine_*``), "grid N" or "coarsest". The iteration's convergence test is set never to pass (a negative
+    squared tolerance), so that no launch becomes a no-op however often the commands are replayed."""
+    ppe = simulation.step.ppe
+    ppe._start(simulation.particles.p)
+    levels = [] if ppe.multigrid is None else ppe.multigrid.levels
+    commands = []
+
+    def stage(kernel, inputs) -> str:
+        if kernel.key.startswith("_fine_"):
+            return "particles"
+        for argument in inputs:
+            for number, level in enumerate(levels, start=1):
+                if argument is level:
+                    return "coarsest" if number == len(levels) else f"grid {number}"
+        return "CG"
+
+    def record(kernel, **arguments):
+        commands.append((kernel.key, stage(kernel, arguments["inputs"]), wp.launch(kernel, record_cmd=True,
+                                                                                    **arguments)))
+
+    ppe._iteration(simulation.particles.p, record)
+    for kernel, _, command in commands:
+        if kernel == "_finish_iteration":
+            command.set_param_by_name("tol2", -1.0)  # rr <= tol2 * bb never holds
+    ppe.done.zero_()
+    return commands
+
+
+def loop_iteration_ms(simulation: Simulation, repeat: int = 20) -> float:
+    """ms of one PCG iteration alone, its launches replayed in a captured graph of ``repeat`` copies, as the
+    solve's loop runs them (what the floor counts; a solve's time over its iterations also holds its start). The
+    pressure is restored after; NaN on the CPU, which has no graphs."""
+    if not simulation.device.is_cuda:
+        return float("nan")
+    p = simulation.particles.p
+    start = wp.clone(p)
+    commands = recorded_iteration(simulation)
+    us = timed_graph(simulation.device, lambda: [command.launch() for _, _, command in commands], repeat)
+    wp.copy(p, start)
+    return 1e-3 * us
+
+
 def timed(device, function, repeat: int = 5) -> float:
     times = []
     for _ in range(repeat):
@@ -182,10 +257,9 @@ def measure(name: str, simulation: Simulation, steps: int, warmup: int, bandwidt
     # anatomy on the last state: neighbour build, then the next step's PPE solved by each path from the same
     # warm start
     build_ms = timed(device, lambda: step.neighbours.build(simulation.particles.x))
-    step.prepare(simulation.dt)
-    while not step.neighbours.complete():  # the list grew: prepare again, as a step would
-        step.prepare(simulation.dt)
+    prepare_next(simulation)
     paths = solve_paths(simulation) if check else {}
+    loop_ms = loop_iteration_ms(simulation)
     fast = paths.get("graph") or paths.get("device_loop") or {}
     n = simulation.n_fluid + simulation.n_wall
     ms = float(np.median(times))
@@ -195,6 +269,7 @@ def measure(name: str, simulation: Simulation, steps: int, warmup: int, bandwidt
         "case": name, "fluid": simulation.n_fluid, "wall": simulation.n_wall, "time": simulation.time,
         "ms_per_step": ms, "ppe_iterations": float(np.mean(iterations)),
         "ms_per_iteration": fast["ms"] / max(fast["iterations"], 1) if fast else float("nan"),
+        "loop_ms_per_iteration": loop_ms,
         "floor_ms_per_iteration": floor_ms, "neighbour_build_ms": build_ms, "memory_mib": memory / 2**20,
         "particle_steps_per_s": n / ms * 1e3, "mean_neighbours": float(step.neighbours.count.numpy().mean()),
         "paths": paths,
@@ -216,15 +291,16 @@ def spread(scene_name: str, device: str, steps: int) -> dict:
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| case | particles | neighbours | ms/step | PPE it/step | ms/PPE it | floor ms/it | build ms | "
-             "GPU MiB | particle-steps/s | fast-simple dp |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| case | particles | neighbours | ms/step | PPE it/step | ms/PPE it | loop ms/it | floor ms/it | "
+             "build ms | GPU MiB | particle-steps/s | fast-simple dp |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         paths = r["paths"]
         fast = paths.get("graph") or paths.get("device_loop")
         difference = f"{fast['difference']:.1e}" if fast else "-"
         lines.append(f"| {r['case']} | {r['fluid'] + r['wall']} | {r['mean_neighbours']:.0f} | {r['ms_per_step']:.2f} | "
-                     f"{r['ppe_iterations']:.1f} | {r['ms_per_iteration']:.3f} | {r['floor_ms_per_iteration']:.3f} | "
+                     f"{r['ppe_iterations']:.1f} | {r['ms_per_iteration']:.3f} | {r['loop_ms_per_iteration']:.3f} | "
+                     f"{r['floor_ms_per_iteration']:.3f} | "
                      f"{r['neighbour_build_ms']:.2f} | {r['memory_mib']:.0f} | {r['particle_steps_per_s']:.3g} | "
                      f"{difference} |")
     return "\n".join(lines)

@@ -1,13 +1,12 @@
 """Where one captured PCG iteration's time goes: its launches timed inside CUDA graphs, alone, by stage and whole.
 
-The harness times a whole solve (ms over its iterations) and the kernel profile times each launch eagerly, where a
-small launch also pays its host overhead; neither says what a launch costs inside the captured loop, or whether
-the launches' costs add up to the iteration's. Here the case is advanced to ``--at`` seconds, the next step's PPE
-assembled and started as a step would (wisph.projection.Step.prepare, PressureSolver._start), and one iteration's
-launches recorded (PressureSolver._iteration with a recorder). Its convergence test is then set never to pass (a
-negative squared tolerance), so that no launch turns into a no-op however the copies below leave the sums. Each
-of the following is captured as ``--repeat`` copies back to back, replayed, and timed per copy (median of 7
-replays):
+The harness times a whole solve over its iterations, and one iteration whole in a captured graph; the kernel
+profile times each launch eagerly, where a small launch also pays its host overhead. None says what each launch
+costs inside the captured loop, or whether the launches' costs add up to the iteration's. Here the case is
+advanced to ``--at`` seconds, the next step's PPE assembled as a step would, and one iteration's launches recorded
+(harness.prepare_next and harness.recorded_iteration: started from the current pressure, its convergence test set
+never to pass, so that no launch turns into a no-op however the copies below leave the sums). Each of the
+following is captured as ``--repeat`` copies back to back, replayed, and timed per copy (median of 7 replays):
 
 1. the whole iteration;
 2. each stage's launches in their order: the CG kernels (wisph.ppe), the particles' cycle (``_fine_*``), each
@@ -31,8 +30,8 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 
-from grid_stencil import timed_graph  # noqa: E402
-from harness import case_at_time, copy_bandwidth, iteration_bytes  # noqa: E402
+from harness import (case_at_time, copy_bandwidth, iteration_bytes, prepare_next, recorded_iteration,  # noqa: E402
+                     timed_graph)
 
 
 @wp.kernel
@@ -46,38 +45,6 @@ def timed(device, launches, repeat: int) -> float:
     return timed_graph(device, lambda: [launch() for launch in launches], repeat)
 
 
-def recorded_iteration(simulation) -> list[tuple[str, str, object]]:
-    """(kernel, stage, command) for each launch of one PCG iteration of the next step's PPE, in launch order."""
-    step, ppe = simulation.step, simulation.step.ppe
-    step.prepare(simulation.dt)
-    while not step.neighbours.complete():  # the list grew: prepare again, as a step would
-        step.prepare(simulation.dt)
-    ppe._start(simulation.particles.p)
-    multigrid = ppe.multigrid
-    levels = [] if multigrid is None else multigrid.levels
-    commands = []
-
-    def stage(kernel, inputs) -> str:
-        if kernel.key.startswith("_fine_"):
-            return "particles"
-        for argument in inputs:
-            for number, level in enumerate(levels, start=1):
-                if argument is level:
-                    return "coarsest" if number == len(levels) else f"grid {number}"
-        return "CG"
-
-    def record(kernel, **arguments):
-        commands.append((kernel.key, stage(kernel, arguments["inputs"]), wp.launch(kernel, record_cmd=True,
-                                                                                    **arguments)))
-
-    ppe._iteration(simulation.particles.p, record)
-    for kernel, _, command in commands:
-        if kernel == "_finish_iteration":
-            command.set_param_by_name("tol2", -1.0)  # rr <= tol2 * bb never holds: never done
-    ppe.done.zero_()
-    return commands
-
-
 def main() -> None:
     parser, reach = case_at_time(__doc__.splitlines()[0], at=0.5)
     parser.add_argument("--repeat", type=int, default=20, help="copies of what is timed in each graph")
@@ -87,6 +54,7 @@ def main() -> None:
     device = simulation.device
     print(f"{label} on {device} ({device.name}), warp {wp.__version__}, t = {simulation.time:.4f} s: "
           f"{simulation.describe()}", flush=True)
+    prepare_next(simulation)
     commands = recorded_iteration(simulation)
     flag = wp.zeros(1, dtype=wp.int32, device=device)
     empty = timed(device, [lambda: wp.launch(_empty, dim=1, inputs=[flag], device=device)], args.repeat)

@@ -3,7 +3,7 @@
 Each PCG iteration sweeps the pairs three times (``wisph.ppe._matvec``, and the multigrid's fine restriction and
 post-smoothing, by ``smoother_row_product``); on the H100 they take about 2x the bytes they stream at the
 copy bandwidth. This times, on the list of ``--case`` advanced to ``--at`` seconds, the product y = K v written
-six ways, each per launch inside a captured CUDA graph (``grid_stencil.timed_graph``):
+six ways, each per launch inside a captured CUDA graph (``harness.timed_graph``):
 
 - ``matvec``: the library's ``_matvec`` (float32 couplings, float64 v, with its block sum of v . Kv), compiled
   like all of ``wisph.ppe`` without Warp's grid-stride loop (the lean launch; before session 37 it had the loop,
@@ -32,7 +32,7 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 
 from gather_sectors import morton_order, relabel  # noqa: E402
-from grid_stencil import timed_graph  # noqa: E402
+from harness import timed_graph  # noqa: E402
 from harness import case_at_time, copy_bandwidth  # noqa: E402
 
 from wisph.neighbours import Pairs  # noqa: E402
