@@ -147,7 +147,8 @@ class Level:
     # Below the coarsest grid only (empty there), rebuilt with the matrix; they let a cycle visit each grid twice
     # (see _grid_restrict and _grid_postsmooth). They are stored by the cell's place b in the grid's list of the
     # cells that hold a row (``rows``), not by the cell, so that the threads of a warp, which walk neighbouring
-    # places of the list, read neighbouring addresses: the listed cells are a fifth of the grid's, in runs
+    # places of the list, read neighbouring addresses (at d0 = 0.01 m the first grid's listed cells are a fifth
+    # of its cells, in runs)
     scaled: wp.array(dtype=wp.float64)  # [s * cells + b]: off times D^-1 of the neighbour, the stencil of K D^-1
     coupling: wp.array(dtype=wp.float64)  # [slot * cells + b]: K P, the cell's coupling to the coarse cells
     stencil: wp.array(dtype=wp.float64)  # [s * cells + b]: off, for the product K y between two cycles
