@@ -484,18 +484,18 @@ def _grid_postsmooth(fine: Level, coarse: Level, omega: wp.float64, correction: 
 
 
 @wp.kernel
-def _grid_next_cycle(level: Level, first: int, weight: wp.float64, coarsest: int, width: int):
+def _grid_next_cycle(level: Level, first: int, weight: wp.float64, width: int):
     """Between two cycles on the first grid: u += weight y (u = weight y after the first) and r -= weight K y,
     the residual left; in the listed cells (only theirs are read: by the prolongation and the next
-    restriction). K's stencil is read from Level.stencil, or from Level.off where the first grid is the
-    coarsest (which has no cycle stencils)."""
+    restriction). K's stencil is read from Level.stencil, or from Level.off where that is empty: the first grid
+    is then the coarsest, which has no cycle stencils."""
     b = wp.tid()
     cell = _listed_cell(level, b)
     while cell >= 0:
         y = weight * level.y[cell]
         level.u[cell] = wp.where(first == 1, y, level.u[cell] + y)
         Ky = wp.float64(0.0)
-        if coarsest == 1:
+        if level.stencil.shape[0] == 0:
             Ky = _grid_apply_at(level, level.off, cell, cell, level.y, 1, 0)
         else:
             Ky = _grid_apply_at(level, level.stencil, b, cell, level.y, 1, 0)
@@ -819,8 +819,8 @@ class Multigrid:
         for cycle in range(self.cycles):
             if cycle > 0:
                 width = self.widths[0]
-                launch(_grid_next_cycle, dim=width, inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1]),
-                                                            int(len(levels) == 1), width], device=dev)
+                launch(_grid_next_cycle, dim=width,
+                       inputs=[levels[0], int(cycle == 1), wp.float64(self._weights[cycle - 1]), width], device=dev)
             self._grid_cycle(cycle == self.cycles - 1, launch)
         launch(_fine_prolong, dim=n, inputs=[self.aggregate, levels[0], self.cycles, wp.float64(self._weights[-1]),
                                              z, omega, self.correction, int(len(levels) == 1), w], device=dev)
