@@ -132,6 +132,12 @@ def timed_graph(device, launch, repeat=50):
     return 1e6 * float(np.median(times)) / repeat
 
 
+def timed_launches(device, launches, repeat: int) -> float:
+    """Microseconds per copy of ``launches`` (callables, in order) in a captured graph of ``repeat`` copies (0 on
+    the CPU, where they only run once)."""
+    return timed_graph(device, lambda: [launch() for launch in launches], repeat)
+
+
 def prepare_next(simulation: Simulation) -> None:
     """The next step's PPE assembled, as a step does before its solve (again if the neighbour list grew)."""
     step = simulation.step
@@ -180,7 +186,7 @@ def loop_iteration_ms(simulation: Simulation, repeat: int = 20) -> float:
     p = simulation.particles.p
     start = wp.clone(p)
     commands = recorded_iteration(simulation)
-    us = timed_graph(simulation.device, lambda: [command.launch() for _, _, command in commands], repeat)
+    us = timed_launches(simulation.device, [command.launch for _, _, command in commands], repeat)
     wp.copy(p, start)
     return 1e-3 * us
 

@@ -31,18 +31,12 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 
 from harness import (case_at_time, copy_bandwidth, iteration_bytes, prepare_next, recorded_iteration,  # noqa: E402
-                     timed_graph)
+                     timed_launches)
 
 
 @wp.kernel
 def _empty(flag: wp.array(dtype=wp.int32)):
     flag[0] = 0
-
-
-def timed(device, launches, repeat: int) -> float:
-    """Microseconds per copy of ``launches`` (callables, in order) in a graph of ``repeat`` copies (0 on the CPU,
-    where they only run once)."""
-    return timed_graph(device, lambda: [launch() for launch in launches], repeat)
 
 
 def main() -> None:
@@ -57,16 +51,16 @@ def main() -> None:
     prepare_next(simulation)
     commands = recorded_iteration(simulation)
     flag = wp.zeros(1, dtype=wp.int32, device=device)
-    empty = timed(device, [lambda: wp.launch(_empty, dim=1, inputs=[flag], device=device)], args.repeat)
-    whole = timed(device, [command.launch for _, _, command in commands], args.repeat)
-    alone = [timed(device, [command.launch], args.repeat) for _, _, command in commands]
+    empty = timed_launches(device, [lambda: wp.launch(_empty, dim=1, inputs=[flag], device=device)], args.repeat)
+    whole = timed_launches(device, [command.launch for _, _, command in commands], args.repeat)
+    alone = [timed_launches(device, [command.launch], args.repeat) for _, _, command in commands]
     stages = {}
     for (_, name, command), us in zip(commands, alone):
         stages.setdefault(name, {"launches": [], "alone": 0.0})
         stages[name]["launches"].append(command.launch)
         stages[name]["alone"] += us
     for entry in stages.values():
-        entry["together"] = timed(device, entry["launches"], args.repeat)
+        entry["together"] = timed_launches(device, entry["launches"], args.repeat)
     if not device.is_cuda:
         print(f"{len(commands)} launches replayed on {device}; no graph timings there")
         return

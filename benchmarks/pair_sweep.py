@@ -32,8 +32,7 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 
 from gather_sectors import morton_order, relabel  # noqa: E402
-from harness import timed_graph  # noqa: E402
-from harness import case_at_time, copy_bandwidth  # noqa: E402
+from harness import case_at_time, copy_bandwidth, timed_graph  # noqa: E402
 
 from wisph.neighbours import Pairs  # noqa: E402
 from wisph.ppe import _matvec, launch_blocks, smoother_row_product  # noqa: E402
