@@ -1,7 +1,8 @@
 """Sensor series of kleefsman_3d runs on one figure: pressures P1, P3, P5, P7 (kPa) and heights H1-H4 (m).
 
 Each run is LABEL=CSV (a run's sensors.csv, as ``wisph run`` and ``benchmarks/harness.py --full`` write it); the
-runs are drawn solid, dashed, dotted and dash-dotted in turn. The recorded figures (benchmarks/RESULTS.md):
+runs are drawn solid, dashed, dotted, dash-dotted and dash-dot-dotted in turn. The recorded figures
+(benchmarks/RESULTS.md):
 
     python benchmarks/plot_kleefsman.py --out benchmarks/kleefsman_3d_sensors.png \\
         "d0 = 0.01 m, H100=benchmarks/data/kleefsman_3d_fine_6s/stabilized.csv" \\
@@ -11,7 +12,8 @@ runs are drawn solid, dashed, dotted and dash-dotted in turn. The recorded figur
         "d0 = 0.01 m=benchmarks/data/kleefsman_3d_resolution/d0_0.01.csv" \\
         "d0 = 0.02 m=benchmarks/data/kleefsman_3d_resolution/d0_0.02.csv" \\
         "d0 = 0.015 m=benchmarks/data/kleefsman_3d_resolution/d0_0.015.csv" \\
-        "d0 = 0.0075 m=benchmarks/data/kleefsman_3d_resolution/d0_0.0075.csv"
+        "d0 = 0.0075 m=benchmarks/data/kleefsman_3d_resolution/d0_0.0075.csv" \\
+        "d0 = 0.005 m (to 5.22 s)=benchmarks/data/kleefsman_3d_resolution/d0_0.005.csv"
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from wisph.validation import read_csv_series  # noqa: E402
 
 PANELS = [(("P1", "P3", "P5", "P7"), 1e-3, "p (kPa)"), (("H1", "H2", "H3", "H4"), 1.0, "water height (m)")]
-STYLES = ["-", "--", ":", "-."]  # one per run, in turn
+STYLES = ["-", "--", ":", "-.", (0, (5, 1, 1, 1, 1, 1))]  # one per run, in turn
 
 
 def main() -> None:
