@@ -51,6 +51,25 @@ def test_compare_reproduces_the_papers_ordering(formulations):
     by_name = {r["strategy"].split(":")[0]: r for r in results}
     assert abs(by_name["divergence_free"]["volume_drift"]) > abs(by_name["stabilized"]["volume_drift"])
     assert by_name["density_invariant"]["pressure_noise"] > 2 * by_name["stabilized"]["pressure_noise"]
-    # density_invariant's noise grows here until a surface particle is thrown out of the tank (at 1.56 s): at this
-    # d0 and dt the method fails, as the paper finds; the other two hold the still tank for the whole 2 s
-    assert by_name["divergence_free"]["blow_up"] is None and by_name["stabilized"]["blow_up"] is None
+    # All three hold the still tank for the whole 2 s; density_invariant did not (a surface particle thrown out of
+    # the tank at 1.56 s) while its target density was rho0 also where the surface truncates the kernel
+    # (wisph.sources.density_invariant): its noise, 1.74 % against stabilized's 0.12 %, is the paper's finding
+    assert all(r["blow_up"] is None for r in results)
+
+
+@pytest.mark.slow
+def test_density_invariant_holds_the_papers_still_tank():
+    """hydrostatic_2d_fine (the paper's section 4.1 tank at d0 = 0.01 m) with density_invariant at dt = 5e-4 s for
+    its 4 s: it stopped at 1.05 s while (22) restored rho0 under the surface (wisph.sources.density_invariant).
+    About 10 minutes on one CPU core."""
+    from wisph.simulation import Simulation
+
+    summary = Simulation(load_scene("hydrostatic_2d_fine", {"time.dt": 5e-4}), strategy="density_invariant",
+                         device="cpu").run()  # a blow-up raises
+    sensors = summary["sensors"]
+    # Means over the last 30 %. 1 % on the bottom and 2 % on the side wall: the pre-analysis' gate halved and the
+    # force sensors' gate (measured -0.2 % and +0.1 %); the volume, which (22) exists to keep, within 0.5 %
+    # (measured -0.08 %; stabilized drifts -0.1 to -0.3 % here).
+    assert abs(sensors["bottom"]["relative_error"]) < 0.01
+    assert abs(sensors["side.x"]["relative_error"]) < 0.02
+    assert abs(summary["volume_drift"]) < 0.005

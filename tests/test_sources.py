@@ -17,7 +17,7 @@ def test_builtins_registered_with_declarations():
     assert {"divergence_free", "density_invariant", "stabilized"} <= set(names)
     alpha = names["stabilized"].cls.parameters[0]
     assert (alpha.name, alpha.kind, alpha.default, alpha.low, alpha.high) == ("alpha", "float", 0.005, 0.0, 1.0)
-    assert names["density_invariant"].cls.needs == {"rho_star"}
+    assert names["density_invariant"].cls.needs == {"rho_star", "rho_target"}
     assert names["divergence_free"].cls.needs == {"div_u_star"}
 
 
@@ -121,3 +121,36 @@ def test_a_strategy_needing_an_unknown_field_is_refused():
                                         r"available: \[.*'div_u_star'.*'rho_star'"):
         sources.register(Unknown)
     assert "needs_unknown" not in sources.available()
+
+
+def test_density_terms_leave_the_surface_truncation_alone():
+    # Water at rest on the lattice: one row under the free surface the summation density is short by the
+    # kernel's truncation (0.7 % at a 3h cutoff), which is no compression. rho_target is rho^n within the cutoff
+    # of a free-surface particle and rho0 deeper, so density_invariant's (22) asks nothing of that row; with rho0
+    # as its target the row's source was (rho0 - rho^n)/dt^2, larger than anything else in the tank, and the
+    # still tank at d0 = 0.01 m blew up by 1.05 s. Tolerances: exact for the field (a copy of rho^n or rho0);
+    # the source one row down within 2 % of that old value (what is left is the predictor's g dt^2 moving the
+    # rows towards the floor).
+    scene = load_scene("hydrostatic_2d")
+    run = Simulation(scene, strategy="density_invariant", device="cpu")
+    run.step.prepare(run.dt)
+    state = run.particles.to_numpy(["x", "kind", "free_surface", "rho", "rho_target"])
+    x, fluid = state["x"], state["kind"] == 0
+    rho0, d0, reach = scene["fluid"]["density"], scene.d0, run.step.kernel.radius
+    top = x[fluid, 1].max()
+    inner = fluid & (np.abs(x[:, 0] - 0.25) < 0.1)  # away from the side walls
+    near = inner & (x[:, 1] > top - reach + 0.5 * d0)  # the rows with a surface particle within the cutoff
+    deep = inner & (x[:, 1] < top - reach - 0.5 * d0) & (x[:, 1] > reach + d0)
+    second = inner & (np.abs(x[:, 1] - (top - d0)) < 0.25 * d0)
+    assert near.sum() > 10 and deep.sum() > 10 and second.sum() > 3
+    np.testing.assert_array_equal(state["rho_target"][near], state["rho"][near])
+    np.testing.assert_array_equal(state["rho_target"][deep], np.float32(rho0))
+    truncation = (rho0 - state["rho"][second]) / run.dt**2
+    assert truncation.min() > 0.005 * rho0 / run.dt**2  # the row is short by the truncation
+    P = run.particles
+    given = sources.SourceFields(P.n, P.device, run.dt, rho0, 0, P.kind, P.free_surface, rho_star=P.rho_star,
+                                 rho_target=P.rho_target)
+    b = wp.zeros(P.n, dtype=wp.float64, device=P.device)
+    sources.create("density_invariant").source(given, b)
+    b = b.numpy()[np.argsort(P.ids.numpy())]
+    assert np.abs(b[second]).max() < 0.02 * truncation.min()

@@ -8,8 +8,9 @@ them to the strategy by name (:class:`wisph.sources.SourceFields`). A field with
 particle field the step keeps current itself (rho^n, stage 2), given to every strategy. Each field is a
 particle array (:meth:`wisph.particles.Particles.add`), reordered with the others.
 
-Built in: ``rho``, ``div_u_star`` and ``rho_star``. A plugin adds one with :func:`register_field`, before a
-strategy that needs it is registered.
+Built in: ``rho``, ``div_u_star``, ``rho_star`` and ``rho_target`` (the density (22) restores: rho0, or rho^n
+where a free surface within the cutoff truncates the summation density). A plugin adds one with
+:func:`register_field`, before a strategy that needs it is registered.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any, Callable
 import warp as wp
 
 from .kernels import Kernel, KernelParams, kernel_w
-from .neighbours import NeighbourList
+from .neighbours import NeighbourList, Pairs
 from .operators import divergence_kernel
 from .particles import FLUID, Particles
 
@@ -96,6 +97,23 @@ def _density_on_grid(grid: wp.uint64, x: wp.array(dtype=wp.vec3), kind: wp.array
     rho[i] = mass * s
 
 
+@wp.kernel
+def _density_target(pairs: Pairs, kind: wp.array(dtype=wp.int32), free_surface: wp.array(dtype=wp.int32),
+                    rho: wp.array(dtype=wp.float32), rho0: float, target: wp.array(dtype=wp.float32)):
+    i = wp.tid()
+    target[i] = rho0
+    if kind[i] != FLUID:
+        return
+    n = pairs.count.shape[0]
+    truncated = free_surface[i] == 1
+    for c in range(pairs.count[i]):
+        j = pairs.index[c * n + i]
+        if free_surface[j] == 1 and kind[j] == FLUID:
+            truncated = True
+    if truncated:
+        target[i] = rho[i]
+
+
 def _launch(context: FieldContext, kernel, inputs) -> None:
     wp.launch(kernel, dim=context.particles.n, inputs=inputs, device=context.particles.device)
 
@@ -121,5 +139,14 @@ def _rho_star(context: FieldContext) -> None:
 FIELDS["rho"] = Field("rho", "rho^n, summation density (21) at the start of the step; walls carry rho0", "kg/m^3",
                       wp.float32)
 register_field("div_u_star", "<div u*>, divergence (12) of the predicted velocity", "1/s", wp.float32, _div_u_star)
+def _rho_target(context: FieldContext) -> None:
+    P = context.particles
+    _launch(context, _density_target, [context.neighbours.pairs, P.kind, P.free_surface, P.rho, context.rho0,
+                                       context.out])
+
+
+register_field("rho_target", "the density the density-invariance condition (22) restores: rho0 where the support "
+               "is full, rho^n within the cutoff of a free-surface particle (there the surface truncates the "
+               "summation density, which then measures no compression)", "kg/m^3", wp.float32, _rho_target)
 register_field("rho_star", "rho*, summation density (21) at the intermediate positions x* = x^n + dt u*", "kg/m^3",
                wp.float32, _rho_star)

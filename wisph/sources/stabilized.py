@@ -4,6 +4,14 @@
 
 alpha = 0 is exactly the divergence-free form (17); the density term, which relaxes the summation density
 back to rho0 over many steps, acts on fluid rows only (wall rows take the divergence term, as in (17)).
+
+Its target is rho0 everywhere, also within the cutoff of a free-surface particle, where the kernel's truncation
+leaves the summation density short (0.7 % one row under a still surface at a 3h cutoff): relaxed by alpha, the
+term packs that row slightly, a -0.1 to -0.3 % change in sum m/rho in the first second, then steady. With the
+target of :mod:`wisph.sources.density_invariant` there (``rho_target``, rho^n: no density term within the
+cutoff of the surface) the still tank at d0 = 0.01 m drifted more (-0.21 % against -0.15 % over 4 s at
+alpha = 0.005, CPU), the near-surface rows then losing volume as (17) does, and marin_2d's P1 rose later (onset
+t* = 2.69 against 2.60 at d0 = 0.01 m).
 """
 
 import warp as wp
