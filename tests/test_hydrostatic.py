@@ -68,7 +68,7 @@ def test_density_invariant_holds_the_papers_still_tank():
                          device="cpu").run()  # a blow-up raises
     sensors = summary["sensors"]
     # Means over the last 30 %. 1 % on the bottom and 2 % on the side wall: the pre-analysis' gate halved and the
-    # force sensors' gate (measured -0.2 % and +0.1 %); the volume, which (22) exists to keep, within 0.5 %
+    # force sensors' gate (measured -0.52 % and -0.16 %); the volume, which (22) exists to keep, within 0.5 %
     # (measured -0.08 %; stabilized drifts -0.1 to -0.3 % here).
     assert abs(sensors["bottom"]["relative_error"]) < 0.01
     assert abs(sensors["side.x"]["relative_error"]) < 0.02

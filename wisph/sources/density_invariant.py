@@ -9,8 +9,8 @@ own rho^n within the cutoff of a free-surface particle, where the summation dens
 truncation (0.7 % one row under a still surface at a 3h cutoff) and measures no compression. There (22) keeps
 the density where it is over the step (rho* = rho^n) instead of restoring rho0. With rho0 everywhere, that row's
 source, (rho0 - rho^n)/dt^2, outweighed every other in a still tank, pulled the surface rows in and threw them
-out along the walls: the tank at d0 = 0.01 m, dt = 5e-4 s stopped at 1.05 s. Now it runs 4 s with the bottom
-pressure -0.26 % of rho g H, the side-wall force +0.14 % and the volume -0.08 % (CPU).
+out along the walls: the tank at d0 = 0.01 m, dt = 5e-4 s stopped at 1.05 s. Now it runs its 4 s with the
+bottom pressure -0.52 % of rho g H (std 1.7 %), the side-wall force -0.16 % and the volume -0.080 % (CPU).
 """
 
 import warp as wp
