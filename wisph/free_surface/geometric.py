@@ -15,7 +15,10 @@ step's list, so a scan region that reaches past the kernel's cutoff (2 R > cutof
 
 Where it fails: the normal is that of the particle's support, so at a corner where the surface meets a wall or
 in a splash of a few particles it may point askew and pass a neighbour by; and with R much under d0 the cone
-misses the particle straight above, flagging the second row.
+misses the particle straight above, flagging the second row. In a thin, fast sheet particles pair up: marin_2d
+at d0 = 0.01 m (push walls) stopped at t* = 2.37, a pair at the arriving front's toe at 1.51 rho0 with 390 Pa at
+t = 0.17 s, the first of the faults; with every negative fluid pressure cut to 0 after the solve (no tension to
+pull particles together) it stopped at the same impact, so the pairing is not tension.
 """
 
 import warp as wp
