@@ -136,15 +136,15 @@ def _rho_star(context: FieldContext) -> None:
                                         context.mass, context.rho0, context.out])
 
 
-FIELDS["rho"] = Field("rho", "rho^n, summation density (21) at the start of the step; walls carry rho0", "kg/m^3",
-                      wp.float32)
-register_field("div_u_star", "<div u*>, divergence (12) of the predicted velocity", "1/s", wp.float32, _div_u_star)
 def _rho_target(context: FieldContext) -> None:
     P = context.particles
     _launch(context, _density_target, [context.neighbours.pairs, P.kind, P.free_surface, P.rho, context.rho0,
                                        context.out])
 
 
+FIELDS["rho"] = Field("rho", "rho^n, summation density (21) at the start of the step; walls carry rho0", "kg/m^3",
+                      wp.float32)
+register_field("div_u_star", "<div u*>, divergence (12) of the predicted velocity", "1/s", wp.float32, _div_u_star)
 register_field("rho_target", "the density the density-invariance condition (22) restores: rho0 where the support "
                "is full, rho^n within the cutoff of a free-surface particle (there the surface truncates the "
                "summation density, which then measures no compression)", "kg/m^3", wp.float32, _rho_target)
