@@ -45,8 +45,8 @@ WALL_PROFILE = (0.0102, 0.05, 0.1, 0.25, 0.35)  # m, up the downstream wall x = 
 
 def marin_fine_cases():
     scene = load_scene("marin_2d")
-    sensors = [{k: v for k, v in spec.items() if v is not None} for spec in scene["sensors"]] + [{"name": f"W{y * 1000:g}mm", "kind": "pressure", "position": [3.22, y]}
-                                        for y in WALL_PROFILE]
+    sensors = [{k: v for k, v in spec.items() if v is not None} for spec in scene["sensors"]]
+    sensors += [{"name": f"W{y * 1000:g}mm", "kind": "pressure", "position": [3.22, y]} for y in WALL_PROFILE]
     sensors.append({"name": "wall", "kind": "force", "lo": [3.22, 0.0], "hi": [3.22, 1.8]})
     return [(f"marin-{d0:g}", None, {**V.at_spacing("marin_2d", d0), "sensors": sensors}) for d0 in (0.005, 0.0025)]
 

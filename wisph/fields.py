@@ -104,14 +104,15 @@ def _density_target(pairs: Pairs, kind: wp.array(dtype=wp.int32), free_surface: 
     target[i] = rho0
     if kind[i] != FLUID:
         return
+    if free_surface[i] == 1:
+        target[i] = rho[i]
+        return
     n = pairs.count.shape[0]
-    truncated = free_surface[i] == 1
     for c in range(pairs.count[i]):
         j = pairs.index[c * n + i]
         if free_surface[j] == 1 and kind[j] == FLUID:
-            truncated = True
-    if truncated:
-        target[i] = rho[i]
+            target[i] = rho[i]
+            return
 
 
 def _launch(context: FieldContext, kernel, inputs) -> None:

@@ -15,9 +15,9 @@ Where it fails: with a single sweep (the walls one step late) the fluid beside a
 pressure within the solve and is drawn in; the still tank at d0 = 0.01 m tore its bottom corners within 0.3 s.
 Four sweeps hold a still tank (2 s at d0 = 0.01 m) and the MARIN impact (to t* = 4 at d0 = 0.02 m) with the
 stabilised source term, at about five solves a step; with density_invariant the still tank at d0 = 0.01 m
-blows up within 0.09 s (interior particles past 1.2 rho0), where the walls as unknowns hold it for 4 s. A negative extrapolation
-(suction behind a wall's fluid) is cut to 0. A wall particle has no velocity of its own here, so a moving wall
-would need its acceleration in the formula.
+blows up within 0.09 s (interior particles past 1.2 rho0), where the walls as unknowns hold it for 4 s. A
+negative extrapolation (suction behind a wall's fluid) is cut to 0. A wall particle has no velocity of its own
+here, so a moving wall would need its acceleration in the formula.
 """
 
 import warp as wp

@@ -22,14 +22,15 @@ costs a step up to twice the PPE's work where walls pull (in a splashing flow, m
 took 15.3 PPE iterations a step against 7.6).
 
 Much of the waterline's excess comes back through the surface pressure: a free-surface particle beside the wall
-takes P = offset |grad P| (stage 6), and the wall rows above the waterline continue it; with ``free_surface.offset =
-0`` push reads the side wall 0.9 points above the density rule instead of 3.4 (hydrostatic_2d, 0.3 s), though both
-then read 3-4 % low. Leaving the walls out of that gradient (the renormalised gradient over fluid neighbours only)
-does not lower it: +2.5 % against +2.3 % over 0.1-0.3 s (the density rule +0.6 %); the wall rows one and two above
-the waterline carry 2-3 cm of head where the density rule has 0. Carrying pressure only on dry walls within 1.5 h (2
-h) of a fluid particle that is not on the free surface halves the excess (side-wall force +0.6 % against +1.6 %,
-hydrostatic_2d, 0.3 s) but loses the impact: marin_2d's P1 onset at d0 = 0.02 m comes at t* = 2.86 (2.73), later
-than with the density rule, since the tip of the arriving flow is free surface through and through.
+takes P = offset |grad P| (stage 6), and the wall rows above the waterline continue it; with
+``free_surface.offset = 0`` push reads the side wall 0.9 points above the density rule instead of 3.4
+(hydrostatic_2d, 0.3 s), though both then read 3-4 % low. Leaving the walls out of that gradient (the renormalised
+gradient over fluid neighbours only) does not lower it: +2.5 % against +2.3 % over 0.1-0.3 s (the density rule +0.6
+%); the wall rows one and two above the waterline carry 2-3 cm of head where the density rule has 0. Carrying
+pressure only on dry walls within 1.5 h (2 h) of a fluid particle that is not on the free surface halves the excess
+(side-wall force +0.6 % against +1.6 %, hydrostatic_2d, 0.3 s) but loses the impact: marin_2d's P1 onset at d0 =
+0.02 m comes at t* = 2.86 (2.73), later than with the density rule, since the tip of the arriving flow is free
+surface through and through.
 """
 
 import warp as wp
